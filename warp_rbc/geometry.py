@@ -1,0 +1,129 @@
+"""Closed triangle surfaces: the icosphere of a sphere scene, or any mesh file, checked.
+
+Every mesh the engine uses is closed (each edge shared by exactly two faces), manifold,
+consistently wound with outward normals (positive enclosed volume). Lengths in µm.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from .errors import MeshError
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A closed triangle mesh: ``vertices_um`` (V, 3) float64, ``faces`` (F, 3) int32, outward winding."""
+
+    vertices_um: np.ndarray
+    faces: np.ndarray
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.vertices_um)
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.faces)
+
+
+def icosphere(radius_um: float, level: int) -> Surface:
+    """trimesh's icosphere: 10·4^level + 2 vertices exactly on the sphere of ``radius_um``."""
+    mesh = trimesh.creation.icosphere(subdivisions=level, radius=radius_um)
+    return Surface(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32))
+
+
+def load_mesh_file(path: str | Path, source: str | None = None, key: str = "cell.mesh_file") -> Surface:
+    """Read an .obj/.stl/.ply surface in µm and check it (closed, manifold, outward)."""
+    path = Path(path)
+    where = source or str(path)
+    if path.suffix.lower() not in (".obj", ".stl", ".ply"):
+        raise MeshError(where, key, f"unsupported mesh format {path.suffix!r} ({path})", ".obj, .stl, .ply")
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise MeshError(where, key, f"cannot read mesh file {path}: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise MeshError(where, key, f"{path} holds no triangles")
+    surface = Surface(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32))
+    check_closed(surface, where, key, str(path))
+    return surface
+
+
+def check_closed(surface: Surface, source: str, key: str, name: str = "mesh") -> None:
+    """Refuse open, non-manifold, inconsistently wound or inward-facing meshes with a clear message."""
+    faces = surface.faces
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    undirected = np.sort(edges, axis=1)
+    _, counts = np.unique(undirected, axis=0, return_counts=True)
+    if np.any(counts == 1):
+        raise MeshError(source, key, f"{name} is open: {int(np.sum(counts == 1))} boundary edges",
+                        "a closed surface")
+    if np.any(counts > 2):
+        raise MeshError(source, key, f"{name} is non-manifold: {int(np.sum(counts > 2))} edges shared by more than two faces",
+                        "a manifold surface")
+    _, dcounts = np.unique(edges, axis=0, return_counts=True)
+    if np.any(dcounts > 1):
+        raise MeshError(source, key, f"{name} is inconsistently wound", "faces wound consistently")
+    if signed_volume_um3(surface.vertices_um, faces) <= 0:
+        raise MeshError(source, key, f"{name} faces inward (negative enclosed volume)", "outward-facing triangles")
+
+
+def signed_volume_um3(vertices_um: np.ndarray, faces: np.ndarray) -> float:
+    """Enclosed volume (µm³) by the divergence theorem, in float64: Σ v0·(v1×v2)/6."""
+    v = np.asarray(vertices_um, dtype=np.float64)[faces]
+    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
+
+
+def face_normals_areas(vertices_um: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit outward face normals (F, 3) and face areas (F,) in µm²."""
+    v = np.asarray(vertices_um, dtype=np.float64)[faces]
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    twice_area = np.linalg.norm(n, axis=1)
+    return n / np.maximum(twice_area, 1e-300)[:, None], 0.5 * twice_area
+
+
+def vertex_normals_areas(vertices_um: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Area-weighted unit vertex normals (V, 3) and barycentric vertex areas (V,) in µm² (a third
+    of each adjacent face)."""
+    n_f, a_f = face_normals_areas(vertices_um, faces)
+    nv = np.zeros((len(vertices_um), 3))
+    av = np.zeros(len(vertices_um))
+    for k in range(3):
+        np.add.at(nv, faces[:, k], n_f * a_f[:, None])
+        np.add.at(av, faces[:, k], a_f / 3.0)
+    return nv / np.maximum(np.linalg.norm(nv, axis=1), 1e-300)[:, None], av
+
+
+def mean_edge_length_um(vertices_um: np.ndarray, faces: np.ndarray) -> float:
+    v = np.asarray(vertices_um, dtype=np.float64)
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    return float(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1).mean())
+
+
+def axis_pole_vertices(vertices_um: np.ndarray, center_um=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, float]:
+    """The six vertices nearest the points where ±x, ±y, ±z from ``center_um`` pierce the surface
+    (PHYSICS.md §2), in the order +x, −x, +y, −y, +z, −z, and the largest angle (rad) between a
+    chosen vertex and its axis (0 on an icosphere of level ≥ 1)."""
+    rel = np.asarray(vertices_um, dtype=np.float64) - np.asarray(center_um)
+    unit = rel / np.linalg.norm(rel, axis=1)[:, None]
+    idx, worst = [], 0.0
+    for axis in np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float):
+        c = unit @ axis
+        i = int(np.argmax(c))
+        idx.append(i)
+        worst = max(worst, float(np.arccos(np.clip(c[i], -1, 1))))
+    return np.array(idx, dtype=np.int32), worst
+
+
+def surface_of_cell(cell, base_dir: Path | None = None, source: str = "<scene>") -> Surface:
+    """The rest surface a ``[cell]`` table describes."""
+    if cell.shape == "sphere":
+        return icosphere(cell.radius_um, cell.mesh_level)
+    from .scene import resolve_mesh_path
+
+    return load_mesh_file(resolve_mesh_path(cell, base_dir), source=source)
