@@ -120,6 +120,30 @@ def axis_pole_vertices(vertices_um: np.ndarray, center_um=(0.0, 0.0, 0.0)) -> tu
     return np.array(idx, dtype=np.int32), worst
 
 
+def is_convex(vertices_um: np.ndarray, faces: np.ndarray, tol_rel: float = 1e-9) -> bool:
+    """True when every edge of the closed mesh is convex: the far vertex of each face's neighbour
+    lies on the inner side of the face's plane (a closed, locally convex surface is convex)."""
+    v = np.asarray(vertices_um, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    n_v = len(v)
+    a = f.ravel()  # edge (a -> b) of face k, opposite vertex c
+    b = np.roll(f, -1, axis=1).ravel()
+    c = np.roll(f, -2, axis=1).ravel()
+    key = a * n_v + b
+    twin = b * n_v + a
+    order = np.argsort(key)
+    pos = np.searchsorted(key[order], twin)
+    pos = np.clip(pos, 0, len(key) - 1)
+    mate = order[pos]
+    if not np.all(key[mate] == twin):
+        return False
+    n_f, _ = face_normals_areas(v, f)
+    face_of_edge = np.repeat(np.arange(len(f)), 3)
+    far = v[c[mate]] - v[a]
+    scale = np.abs(v).max() + 1e-300
+    return bool(np.all(np.einsum("ij,ij->i", n_f[face_of_edge], far) <= tol_rel * scale))
+
+
 def surface_of_cell(cell, base_dir: Path | None = None, source: str = "<scene>") -> Surface:
     """The rest surface a ``[cell]`` table describes."""
     if cell.shape == "sphere":

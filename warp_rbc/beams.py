@@ -1,0 +1,135 @@
+"""Focused Gaussian beams as bundles of rays (geometric optics, PHYSICS.md §3).
+
+A beam's back aperture (radius R) is sampled on a deterministic polar grid of equal-area cells
+(rings × azimuths, optionally jittered with a seed); aperture radius r maps to the convergence
+angle θ by the Abbe sine condition (sin θ = (r/R)·NA/n1) or Ashkin's tangent mapping
+(tan θ = (r/R)·tan θmax); input intensity exp(−2r²/w0²) with w0 = fill_factor·R (uniform when
+"uniform"). Each ray passes through the focus, carries a unit E-field ⟂ its direction and a power
+(mW); the rays of a beam sum to its power at the focus. Circular and unpolarized beams are traced
+as two orthogonal linear polarizations at half power each.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import BeamSpec
+
+
+@dataclass(frozen=True)
+class RaySet:
+    """Rays to trace: origins (µm) outside the cell, unit directions, unit E-fields, powers (mW)."""
+
+    origins_um: np.ndarray
+    directions: np.ndarray
+    efields: np.ndarray
+    power_mW: np.ndarray
+    beam_index: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.power_mW)
+
+    @staticmethod
+    def concatenate(sets: list["RaySet"]) -> "RaySet":
+        if not sets:
+            empty3 = np.zeros((0, 3))
+            return RaySet(empty3, empty3, empty3, np.zeros(0), np.zeros(0, dtype=np.int32))
+        return RaySet(*(np.concatenate([getattr(s, f) for s in sets]) for f in
+                        ("origins_um", "directions", "efields", "power_mW", "beam_index")))
+
+
+def aperture_grid(n_rays: int, jitter: bool = False, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised aperture radius s = r/R ∈ (0, 1] and azimuth φ of ``n_rays`` (about) equal-area
+    cells: ring boundaries at s = √(j/n_r), M azimuths per ring (a multiple of 4 so that the grid is
+    mirror-symmetric in x and y), cells about square at the rim (M ≈ 4π n_r)."""
+    n_r = max(1, int(round(np.sqrt(n_rays / (4 * np.pi)))))
+    m = max(1, int(round(n_rays / n_r)))
+    if m >= 4:
+        m = 4 * max(1, int(round(m / 4)))
+    j, i = np.meshgrid(np.arange(n_r), np.arange(m), indexing="ij")
+    if jitter:
+        rng = np.random.default_rng(seed)
+        a, b = rng.random(j.shape), rng.random(i.shape)
+    else:
+        a, b = 0.5, 0.5
+    s = np.sqrt((j + a) / n_r)
+    phi = 2 * np.pi * (i + b) / m
+    return s.ravel(), phi.ravel()
+
+
+def convergence_angle(s: np.ndarray, NA: float, n_medium: float, mapping: str) -> np.ndarray:
+    """θ (rad) of the ray leaving aperture radius s = r/R (PHYSICS.md §3)."""
+    theta_max = np.arcsin(NA / n_medium)
+    if mapping == "sine":
+        return np.arcsin(s * NA / n_medium)
+    if mapping == "tangent":
+        return np.arctan(s * np.tan(theta_max))
+    raise ValueError(f"unknown aperture mapping {mapping!r}")
+
+
+def beam_frame(direction) -> np.ndarray:
+    """Rotation (3×3, columns = beam x, y, z in world) taking +z onto ``direction`` by the smallest
+    rotation; the beam's "x"/"y" polarizations are its frame's x and y."""
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(z @ d)
+    if c > 1 - 1e-12:
+        return np.eye(3)
+    if c < -1 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])  # π about x
+    k = np.cross(z, d)
+    s = np.linalg.norm(k)
+    k /= s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * kx + (1 - c) * kx @ kx
+
+
+def beam_rays(beam: BeamSpec, n_medium: float, start_distance_um: float, beam_index: int = 0) -> RaySet:
+    """The rays of one beam, starting ``start_distance_um`` before the focus along each ray."""
+    s, phi = aperture_grid(beam.rays, beam.jitter, beam.seed)
+    theta = convergence_angle(s, beam.NA, n_medium, beam.aperture_mapping)
+    if beam.fill_factor == "uniform":
+        weight = np.ones_like(s)
+    else:
+        weight = np.exp(-2.0 * s**2 / float(beam.fill_factor) ** 2)
+    st, ct, sp, cp = np.sin(theta), np.cos(theta), np.sin(phi), np.cos(phi)
+    d_local = np.stack([st * cp, st * sp, ct], axis=1)
+    e_r = np.stack([cp, sp, np.zeros_like(cp)], axis=1)
+    e_phi = np.stack([-sp, cp, np.zeros_like(cp)], axis=1)
+    e_theta = np.stack([ct * cp, ct * sp, -st], axis=1)
+
+    def field(p_in):
+        return (e_r @ p_in)[:, None] * e_theta + (e_phi @ p_in)[:, None] * e_phi
+
+    x, y = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    if beam.polarization == "x":
+        fields, share = [field(x)], [1.0]
+    elif beam.polarization == "y":
+        fields, share = [field(y)], [1.0]
+    else:  # circular / unpolarized: two orthogonal linear polarizations at half power
+        fields, share = [field(x), field(y)], [0.5, 0.5]
+    frame = beam_frame(beam.direction)
+    d = d_local @ frame.T
+    power = beam.power_mW * weight / weight.sum()
+    focus = np.asarray(beam.focus_um, dtype=np.float64)
+    origins = focus - start_distance_um * d
+    sets = [
+        RaySet(origins, d, e @ frame.T, power * w, np.full(len(s), beam_index, dtype=np.int32))
+        for e, w in zip(fields, share)
+    ]
+    return RaySet.concatenate(sets)
+
+
+def rays_of_beams(beams, n_medium: float, center_um, bound_radius_um: float) -> RaySet:
+    """All rays of all beams with power > 0, each starting outside the sphere of radius
+    ``bound_radius_um`` about ``center_um`` that encloses the cell."""
+    sets = []
+    for i, beam in enumerate(beams):
+        if beam.power_mW <= 0:
+            continue
+        reach = np.linalg.norm(np.asarray(beam.focus_um) - np.asarray(center_um)) + bound_radius_um
+        sets.append(beam_rays(beam, n_medium, 1.5 * reach + 1.0, beam_index=i))
+    return RaySet.concatenate(sets)

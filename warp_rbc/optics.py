@@ -1,0 +1,183 @@
+"""The optical term: the radiation stress of the beams on the cell's current surface.
+
+Host side of ``kernels/optics.py``: keeps a ``wp.Mesh`` BVH over the current vertex positions
+(refitted, not rebuilt, when only positions change), the rays of the beams on the device, and
+turns one trace into vertex forces (pN), face and vertex tractions (Pa, outward positive), the
+net force and torque, and the bookkeeping of the light (momentum in/out, untraced power).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .beams import RaySet, rays_of_beams
+from .geometry import face_normals_areas, is_convex, mean_edge_length_um, vertex_normals_areas
+from .kernels import optics as kern
+from .runtime import init_warp
+
+PN_PER_MW = kern.PN_PER_MW
+
+
+@dataclass(frozen=True)
+class OpticalForces:
+    """One trace of all rays on one shape."""
+
+    vertex_force_pN: np.ndarray  # (V, 3)
+    face_force_pN: np.ndarray  # (F, 3)
+    face_traction_Pa: np.ndarray  # (F,) outward normal traction = F·n / area
+    vertex_traction_Pa: np.ndarray  # (V,) vertex force · vertex normal / vertex area
+    net_force_pN: np.ndarray  # (3,)
+    net_torque_pN_um: np.ndarray  # (3,) about the volume centroid
+    momentum_in_pN: np.ndarray  # (3,) Σ n1 P d / c of the rays sent
+    momentum_out_pN: np.ndarray  # (3,) carried away by escaped and untraced branches
+    untraced_power_fraction: float
+    rays_traced: int
+    interface_events: int
+    wall_time_s: float
+    ray_force_pN: np.ndarray  # (N, 3) force each ray exerted, all its branches together
+
+
+class OpticalTracer:
+    """Ray tracer of ``beams`` through a closed mesh with outside index ``n_medium`` and inside
+    index ``n_cell``. ``trace(vertices_um)`` retraces on a moved shape with the same faces."""
+
+    def __init__(self, vertices_um, faces, beams, n_medium: float, n_cell: float, optics, device: str = "cpu"):
+        self.device = init_warp(device)
+        self.faces = np.ascontiguousarray(faces, dtype=np.int32)
+        self.beams = tuple(beams)
+        self.n_medium, self.n_cell = float(n_medium), float(n_cell)
+        self.max_events = int(optics.max_events)
+        self.min_power_fraction = float(optics.min_power_fraction)
+        v = np.asarray(vertices_um, dtype=np.float64)
+        self._points = wp.array(v.astype(np.float32), dtype=wp.vec3, device=self.device)
+        self._indices = wp.array(self.faces.ravel(), dtype=wp.int32, device=self.device)
+        self._mesh = wp.Mesh(points=self._points, indices=self._indices)
+        self._vertex_force = wp.zeros(len(v), dtype=wp.vec3, device=self.device)
+        self._face_force = wp.zeros(len(self.faces), dtype=wp.vec3, device=self.device)
+        self.offset_um = 1e-4 * mean_edge_length_um(v, self.faces)
+        self._rays: RaySet | None = None
+        self._ray_reach_um = 0.0
+        self._set_rays(v)
+
+    def set_beams(self, beams) -> None:
+        """New beam parameters (a timeline step): the rays are regenerated on the next trace."""
+        self.beams = tuple(beams)
+        self._rays = None
+
+    def _set_rays(self, v: np.ndarray) -> None:
+        center = v.mean(axis=0)
+        # start rays well outside: room for the shape to grow to twice its size before regenerating
+        self._ray_reach_um = 2.0 * _reach(v, center)
+        self._ray_center = center
+        self.use_rays(rays_of_beams(self.beams, self.n_medium, center, self._ray_reach_um))
+        self._from_beams = True
+
+    def use_rays(self, rays: RaySet) -> None:
+        """Trace exactly these rays from now on (single-ray studies; beams are not consulted
+        again until :meth:`set_beams`). Origins must lie outside the cell."""
+        self._rays = rays
+        self._from_beams = False
+        n = len(rays)
+        dev = self.device
+        self._ray_origin = wp.array(rays.origins_um.astype(np.float32), dtype=wp.vec3, device=dev)
+        self._ray_dir = wp.array(rays.directions.astype(np.float32), dtype=wp.vec3, device=dev)
+        self._ray_efield = wp.array(rays.efields.astype(np.float32), dtype=wp.vec3, device=dev)
+        self._ray_power = wp.array(rays.power_mW.astype(np.float32), dtype=wp.float32, device=dev)
+        self._ray_force = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self._ray_torque = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self._ray_out = wp.zeros(n, dtype=wp.vec3, device=dev)
+        self._ray_dropped = wp.zeros(n, dtype=wp.float32, device=dev)
+        self._ray_events = wp.zeros(n, dtype=wp.int32, device=dev)
+        self._max_t_um = float(4.0 * (np.abs(rays.origins_um).max() + 1.0)) if n else 1.0
+
+    @property
+    def rays(self) -> RaySet:
+        return self._rays
+
+    def first_hits(self, origins_um, directions) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest face each ray hits on the current shape (−1: none) and the distance (µm)."""
+        n = len(origins_um)
+        dev = self.device
+        face = wp.zeros(n, dtype=wp.int32, device=dev)
+        dist = wp.zeros(n, dtype=wp.float32, device=dev)
+        o = wp.array(np.asarray(origins_um, dtype=np.float32), dtype=wp.vec3, device=dev)
+        d = wp.array(np.asarray(directions, dtype=np.float32), dtype=wp.vec3, device=dev)
+        reach = float(4.0 * (np.abs(origins_um).max() + np.abs(self._points.numpy()).max() + 1.0))
+        wp.launch(kern.first_hits, dim=n, inputs=[self._mesh.id, o, d, reach], outputs=[face, dist], device=dev)
+        return face.numpy(), dist.numpy().astype(np.float64)
+
+    def trace(self, vertices_um=None) -> OpticalForces:
+        """Trace every ray on the shape ``vertices_um`` (default: the last one) and return the forces."""
+        start = time.perf_counter()
+        if vertices_um is not None:
+            v = np.asarray(vertices_um, dtype=np.float64)
+            self._points.assign(v.astype(np.float32))
+            self._mesh.refit()
+        else:
+            v = self._points.numpy().astype(np.float64)
+        if self._rays is None or (self._from_beams and _reach(v, self._ray_center) > self._ray_reach_um):
+            self._set_rays(v)
+        self._vertex_force.zero_()
+        self._face_force.zero_()
+        volume_center = _volume_centroid(v, self.faces)
+        self.convex = is_convex(v, self.faces)
+        n = len(self._rays)
+        if n:
+            wp.launch(
+                kern.trace_rays,
+                dim=n,
+                inputs=[
+                    self._mesh.id, self._indices, self._ray_origin, self._ray_dir, self._ray_efield,
+                    self._ray_power, self.n_medium, self.n_cell, self.max_events, self.min_power_fraction,
+                    self.offset_um, self._max_t_um, wp.vec3(*volume_center.astype(np.float32)),
+                    int(self.convex),
+                ],
+                outputs=[
+                    self._vertex_force, self._face_force, self._ray_force, self._ray_torque,
+                    self._ray_out, self._ray_dropped, self._ray_events,
+                ],
+                device=self.device,
+            )
+        vf = self._vertex_force.numpy().astype(np.float64)
+        ff = self._face_force.numpy().astype(np.float64)
+        ray_force = self._ray_force.numpy().astype(np.float64)
+        rays = self._rays
+        power_in = float(rays.power_mW.sum())
+        momentum_in = PN_PER_MW * self.n_medium * (rays.power_mW[:, None] * rays.directions).sum(axis=0)
+        n_f, a_f = face_normals_areas(v, self.faces)
+        n_v, a_v = vertex_normals_areas(v, self.faces)
+        dropped = float(self._ray_dropped.numpy().astype(np.float64).sum())
+        wall = time.perf_counter() - start
+        return OpticalForces(
+            vertex_force_pN=vf,
+            face_force_pN=ff,
+            face_traction_Pa=np.einsum("ij,ij->i", ff, n_f) / a_f,
+            vertex_traction_Pa=np.einsum("ij,ij->i", vf, n_v) / a_v,
+            net_force_pN=ray_force.sum(axis=0),
+            net_torque_pN_um=self._ray_torque.numpy().astype(np.float64).sum(axis=0),
+            momentum_in_pN=momentum_in,
+            momentum_out_pN=self._ray_out.numpy().astype(np.float64).sum(axis=0),
+            untraced_power_fraction=dropped / power_in if power_in > 0 else 0.0,
+            rays_traced=n,
+            interface_events=int(self._ray_events.numpy().astype(np.int64).sum()),
+            wall_time_s=wall,
+            ray_force_pN=ray_force,
+        )
+
+
+def _reach(v: np.ndarray, center: np.ndarray) -> float:
+    return float(np.linalg.norm(v - center, axis=1).max())
+
+
+def _volume_centroid(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Centroid of the enclosed volume (µm), by signed tetrahedra from the origin."""
+    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    vol = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
+    total = vol.sum()
+    if abs(total) < 1e-300:
+        return v.mean(axis=0)
+    return ((a + b + c) / 4.0 * vol[:, None]).sum(axis=0) / total
