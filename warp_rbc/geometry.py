@@ -121,27 +121,19 @@ def axis_pole_vertices(vertices_um: np.ndarray, center_um=(0.0, 0.0, 0.0)) -> tu
 
 
 def is_convex(vertices_um: np.ndarray, faces: np.ndarray, tol_rel: float = 1e-9) -> bool:
-    """True when every edge of the closed mesh is convex: the far vertex of each face's neighbour
-    lies on the inner side of the face's plane (a closed, locally convex surface is convex)."""
+    """True when every edge of the closed mesh is convex: across each edge (a, b) of face (a, b, c),
+    the far vertex d of the neighbour (b, a, d) lies on the inner side of the face's plane (a closed,
+    locally convex surface is convex)."""
     v = np.asarray(vertices_um, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64)
-    n_v = len(v)
-    a = f.ravel()  # edge (a -> b) of face k, opposite vertex c
-    b = np.roll(f, -1, axis=1).ravel()
-    c = np.roll(f, -2, axis=1).ravel()
-    key = a * n_v + b
-    twin = b * n_v + a
-    order = np.argsort(key)
-    pos = np.searchsorted(key[order], twin)
-    pos = np.clip(pos, 0, len(key) - 1)
-    mate = order[pos]
-    if not np.all(key[mate] == twin):
+    try:
+        edges, opposite = edge_topology(faces)
+    except ValueError:
         return False
-    n_f, _ = face_normals_areas(v, f)
-    face_of_edge = np.repeat(np.arange(len(f)), 3)
-    far = v[c[mate]] - v[a]
-    scale = np.abs(v).max() + 1e-300
-    return bool(np.all(np.einsum("ij,ij->i", n_f[face_of_edge], far) <= tol_rel * scale))
+    a, b = v[edges[:, 0]], v[edges[:, 1]]
+    c, d = v[opposite[:, 0]], v[opposite[:, 1]]
+    n = np.cross(b - a, c - a)
+    scale = np.linalg.norm(n, axis=1) * (np.abs(v).max() + 1e-300)
+    return bool(np.all(np.einsum("ij,ij->i", n, d - a) <= tol_rel * scale))
 
 
 def surface_of_cell(cell, base_dir: Path | None = None, source: str = "<scene>") -> Surface:
@@ -151,3 +143,27 @@ def surface_of_cell(cell, base_dir: Path | None = None, source: str = "<scene>")
     from .scene import resolve_mesh_path
 
     return load_mesh_file(resolve_mesh_path(cell, base_dir), source=source)
+
+
+def edge_topology(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edges of a closed, consistently wound mesh and their opposite vertices.
+
+    Returns ``edges`` (E, 2) int32 ``(a, b)`` with a < b and ``opposite`` (E, 2) int32 ``(c, d)``
+    such that (a, b, c) and (b, a, d) are faces of the mesh (with their winding)."""
+    faces = np.asarray(faces, dtype=np.int64)
+    src = faces.ravel()
+    dst = np.roll(faces, -1, axis=1).ravel()
+    opp = np.roll(faces, -2, axis=1).ravel()
+    forward = src < dst
+    a_f, b_f, c_f = src[forward], dst[forward], opp[forward]
+    a_b, b_b, d_b = dst[~forward], src[~forward], opp[~forward]   # half-edge b→a seen from (a, b)
+    n = int(faces.max()) + 1
+    key_f = a_f * n + b_f
+    key_b = a_b * n + b_b
+    order_f = np.argsort(key_f)
+    order_b = np.argsort(key_b)
+    if len(order_f) != len(order_b) or not np.array_equal(key_f[order_f], key_b[order_b]):
+        raise ValueError("mesh is not closed and consistently wound")
+    edges = np.stack([a_f[order_f], b_f[order_f]], axis=1)
+    opposite = np.stack([c_f[order_f], d_b[order_b]], axis=1)
+    return edges.astype(np.int32), opposite.astype(np.int32)

@@ -371,11 +371,17 @@ def _coerce(value, hint, meta, source, key):
     if isinstance(value, str) and value in tokens:
         return value
     args = typing.get_args(hint)
-    if hint is bool:
+    if hint == Vec3:
+        ok = isinstance(value, list) and len(value) == 3 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in value)
+        if not ok:
+            raise SceneError(source, key, f"expected three numbers, got {value!r}", "[x, y, z]")
+        out = tuple(float(x) for x in value)
+    elif hint is bool:
         if not isinstance(value, bool):
             raise SceneError(source, key, f"expected true or false, got {_typename(value)}", "true, false")
         return value
-    if hint is int:
+    elif hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise SceneError(source, key, f"expected an integer, got {_typename(value)}", meta.get("allowed"))
         out = value
@@ -386,12 +392,6 @@ def _coerce(value, hint, meta, source, key):
         out = float(value)
         if not math.isfinite(out):
             raise SceneError(source, key, f"{value} is not finite", meta.get("allowed") or "a finite number")
-    elif hint is Vec3:
-        ok = isinstance(value, list) and len(value) == 3 and all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in value)
-        if not ok:
-            raise SceneError(source, key, f"expected three numbers, got {value!r}", "[x, y, z]")
-        out = tuple(float(x) for x in value)
     elif hint == tuple[str, ...]:
         if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
             raise SceneError(source, key, f"expected a list of strings, got {value!r}", meta.get("allowed"))

@@ -1,0 +1,132 @@
+"""``warp-rbc``: the command line. The only place where errors become messages and exit codes:
+status 2 for a bad scene, override or input file (one line on stderr, nothing written), 3 for a
+numerical instability, 130 when interrupted."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+from .errors import InstabilityError, SceneError
+from .scene import Scene, load_scene
+
+
+def _parse_sets(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise SceneError("--set", item, "expected table.key=value")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _out_dir(args, scene_path: Path) -> Path:
+    return Path(args.out) if args.out else Path("runs") / scene_path.stem
+
+
+def cmd_forces(args) -> int:
+    """Optics only, on the shape as given: forces.npz, summary.json, scene.toml, traction.png."""
+    from .geometry import surface_of_cell
+    from .io import atomic_write_json, atomic_write_npz, write_resolved_scene
+    from .optics import OpticalTracer
+
+    path = Path(args.scene)
+    scene: Scene = load_scene(path, _parse_sets(args.set))
+    if not scene.beams:
+        raise SceneError(str(path), "beams", "the scene has no beams", "a [trap] table or [[beams]] tables")
+    surface = surface_of_cell(scene.cell, path.parent, str(path))
+    start = time.perf_counter()
+    tracer = OpticalTracer(surface.vertices_um, surface.faces, scene.beams, scene.medium.refractive_index,
+                           scene.cell.refractive_index, scene.optics, device=args.device)
+    result = tracer.trace()
+    wall = time.perf_counter() - start
+    out = _out_dir(args, path)
+    atomic_write_npz(out / "forces.npz", vertices_um=surface.vertices_um, faces=surface.faces,
+                     vertex_force_pN=result.vertex_force_pN, face_traction_Pa=result.face_traction_Pa)
+    summary = {
+        "net_optical_force_pN": result.net_force_pN,
+        "net_optical_torque_pN_um": result.net_torque_pN_um,
+        "untraced_power_fraction": result.untraced_power_fraction,
+        "rays_traced": result.rays_traced,
+        "interface_events": result.interface_events,
+        "peak_traction_Pa": float(result.face_traction_Pa.max()) if len(result.face_traction_Pa) else 0.0,
+        "mesh_vertices": surface.n_vertices,
+        "mesh_faces": surface.n_faces,
+        "wall_time_s": wall,
+        "trace_time_s": result.wall_time_s,
+        "warp_rbc_version": __version__,
+        "scene": scene.to_dict(),
+    }
+    write_resolved_scene(out, scene)
+    atomic_write_json(out / "summary.json", summary)
+    if scene.output.plots:
+        from .figures import traction_figure
+
+        traction_figure(surface.vertices_um, surface.faces, result.vertex_traction_Pa, out / "traction.png",
+                        title=scene.title, beams=scene.beams)
+    if not args.quiet:
+        f = result.net_force_pN
+        print(f"{scene.title}: {result.rays_traced} rays, {result.interface_events} events, "
+              f"net force ({f[0]:.4g}, {f[1]:.4g}, {f[2]:.4g}) pN, peak traction {summary['peak_traction_Pa']:.4g} Pa, "
+              f"untraced {result.untraced_power_fraction:.2e}; wrote {out}/")
+    return 0
+
+
+def cmd_run(args) -> int:
+    """The membrane (and, where the scene has beams, the light) to equilibrium or through time."""
+    from .simulation import Simulation
+
+    path = Path(args.scene)
+    scene = load_scene(path, _parse_sets(args.set))
+    sim = Simulation(scene, device=args.device, base_dir=path.parent)
+    result = sim.run(out_dir=_out_dir(args, path), quiet=args.quiet)
+    if not args.quiet:
+        s = result.summary
+        print(f"{scene.title}: major axis {s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), "
+              f"z extent {s['z_extent_um']:.4f} µm, converged={s['converged']} after {s['steps']} steps; "
+              f"wrote {_out_dir(args, path)}/")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="warp-rbc", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"warp-rbc {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p):
+        p.add_argument("scene", help="scene file (TOML)")
+        p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                       help="override a scene key (validated like the file); repeatable")
+        p.add_argument("--out", help="output folder (default runs/<scene-stem>/)")
+        p.add_argument("--device", default="cpu", help="Warp device: cpu or cuda:0")
+        p.add_argument("--quiet", action="store_true", help="no progress output")
+
+    common(sub.add_parser("run", help="simulate the cell to equilibrium or through time"))
+    common(sub.add_parser("forces", help="optical forces only, on the shape as given"))
+    return parser
+
+
+COMMANDS = {"run": cmd_run, "forces": cmd_forces}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except SceneError as exc:
+        print(f"warp-rbc: error: {exc}", file=sys.stderr)
+        return 2
+    except InstabilityError as exc:
+        print(f"warp-rbc: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("warp-rbc: interrupted; files written so far are complete", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

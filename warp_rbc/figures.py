@@ -1,0 +1,59 @@
+"""Figures for the science (matplotlib, Agg): every PNG is written atomically."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.tri as mtri  # noqa: E402
+import numpy as np  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+
+from .io import atomic_write  # noqa: E402
+
+
+def save(fig, path: str | Path) -> Path:
+    out = atomic_write(path, lambda p: fig.savefig(p, dpi=130, bbox_inches="tight"))
+    plt.close(fig)
+    return out
+
+
+def traction_figure(vertices_um, faces, vertex_traction_Pa, path, title: str = "", beams=()) -> Path:
+    """The paper's Fig. 3 style: the cell coloured by the outward normal traction (Pa, per vertex:
+    force·normal/area), in 3D and unwrapped on a θ–φ map about the centroid (θ from +z, φ from +x)."""
+    v = np.asarray(vertices_um, dtype=float)
+    tri = v[faces]
+    vertex_traction = np.asarray(vertex_traction_Pa, dtype=float)
+    traction = vertex_traction[faces].mean(axis=1)
+    norm = matplotlib.colors.Normalize(vmin=min(0.0, vertex_traction.min()), vmax=max(vertex_traction.max(), 1e-12))
+    cmap = plt.get_cmap("jet")
+    fig = plt.figure(figsize=(11.5, 4.8))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    ax.add_collection3d(Poly3DCollection(tri, facecolors=cmap(norm(traction)), edgecolor="none"))
+    lim = np.abs(v).max() * 1.05
+    ax.set(xlim=(-lim, lim), ylim=(-lim, lim), zlim=(-lim, lim), xlabel="x (µm)", ylabel="y (µm)", zlabel="z (µm)")
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=20, azim=-60)
+    for b in beams:
+        f = np.asarray(b.focus_um)
+        d = np.asarray(b.direction) / np.linalg.norm(b.direction)
+        seg = np.stack([f - 1.3 * lim * d, f + 1.3 * lim * d])
+        ax.plot(*seg.T, color="red", lw=1.0)
+        ax.scatter(*f, color="red", s=12)
+    ax.set_title("outward traction on the cell")
+
+    c = v - v.mean(axis=0)
+    r = np.linalg.norm(c, axis=1)
+    theta = np.degrees(np.arccos(np.clip(c[:, 2] / r, -1, 1)))
+    phi = np.degrees(np.arctan2(c[:, 1], c[:, 0]))
+    ax2 = fig.add_subplot(1, 2, 2)
+    mesh = ax2.tripcolor(mtri.Triangulation(phi, theta), vertex_traction, shading="gouraud", cmap=cmap, norm=norm)
+    ax2.set(xlabel="φ (deg, from +x)", ylabel="θ (deg, from +z)", xlim=(-180, 180), ylim=(180, 0))
+    ax2.set_title("unwrapped θ–φ map")
+    fig.colorbar(mesh, ax=ax2, label="traction (Pa)")
+    if title:
+        fig.suptitle(title)
+    return save(fig, path)
