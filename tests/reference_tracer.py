@@ -33,15 +33,17 @@ def sphere_intersector(center, radius):
     return intersect
 
 
-def trimesh_intersector(mesh):
-    """Nearest hit of rays with a trimesh mesh through ``mesh.ray`` (embree when available)."""
+def trimesh_intersector(mesh, caster=None):
+    """Nearest hit of rays with a trimesh mesh through ``caster`` (default ``mesh.ray``: embree
+    when ``embreex`` is installed, trimesh's own triangle caster otherwise)."""
     face_normals = np.asarray(mesh.face_normals)
+    caster = mesh.ray if caster is None else caster
 
     def intersect(o, d):
         hit = np.zeros(len(o), dtype=bool)
         x = np.zeros_like(o)
         normal = np.zeros_like(o)
-        tri, ray, loc = mesh.ray.intersects_id(o, d, multiple_hits=False, return_locations=True)
+        tri, ray, loc = caster.intersects_id(o, d, multiple_hits=False, return_locations=True)
         hit[ray] = True
         x[ray] = loc
         normal[ray] = face_normals[tri]

@@ -249,7 +249,8 @@ def test_tracer_matches_reference_on_concave_mesh():
     rays = t.rays
     from reference_tracer import trimesh_intersector
 
-    f_ref, mom_out, _, events = reference_trace(trimesh_intersector(mesh), rays.origins_um, rays.directions,
+    caster = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    f_ref, mom_out, _, events = reference_trace(trimesh_intersector(mesh, caster), rays.origins_um, rays.directions,
                                                 rays.efields, rays.power_mW, N1, N2,
                                                 offset_um=t.offset_um)
     scale = N1 * PN_PER_MW * rays.power_mW.sum()
@@ -264,8 +265,9 @@ def test_first_hits_agree_with_trimesh(sphere4):
     rays = t.rays
     face, dist = t.first_hits(rays.origins_um, rays.directions)
     mesh = trimesh.Trimesh(sphere4.vertices_um, sphere4.faces, process=False)
-    tri, ray_idx, loc = mesh.ray.intersects_id(rays.origins_um, rays.directions, multiple_hits=False,
-                                               return_locations=True)
+    caster = trimesh.ray.ray_triangle.RayMeshIntersector(mesh)  # trimesh's own caster, not embree
+    tri, ray_idx, loc = caster.intersects_id(rays.origins_um, rays.directions, multiple_hits=False,
+                                             return_locations=True)
     ref_face = np.full(len(rays), -1)
     ref_face[ray_idx] = tri
     ref_dist = np.zeros(len(rays))

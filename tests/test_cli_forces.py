@@ -1,0 +1,55 @@
+"""``warp-rbc forces``: the files and keys of DESIGN.md, written as the run computed them."""
+
+import json
+import tomllib
+
+import numpy as np
+
+from warp_rbc.beams import aperture_grid
+from warp_rbc.cli import main
+from warp_rbc.scene import load_scene, scene_from_dict
+
+SCENE = """
+title = "small dual trap"
+[cell]
+radius_um = 3.0
+mesh_level = 3
+[trap]
+separation_um = 3.8
+rays_per_beam = 3000
+[output]
+plots = true
+"""
+
+
+def test_forces_writes_contract_files(tmp_path, capsys):
+    scene_path = tmp_path / "small.toml"
+    scene_path.write_text(SCENE)
+    out = tmp_path / "out"
+    assert main(["forces", str(scene_path), "--out", str(out), "--set", "trap.power_mW=50"]) == 0
+    assert "small dual trap" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("net_optical_force_pN", "net_optical_torque_pN_um", "untraced_power_fraction", "rays_traced",
+                "interface_events", "wall_time_s", "warp_rbc_version", "scene"):
+        assert key in summary
+    assert summary["scene"]["trap"]["power_mW"] == 50.0
+    data = np.load(out / "forces.npz")
+    assert data["vertices_um"].shape == (642, 3) and data["faces"].shape == (1280, 3)
+    assert data["vertex_force_pN"].shape == (642, 3) and data["face_traction_Pa"].shape == (1280,)
+    # the summary's net force is the sum of the vertex forces written beside it
+    assert np.allclose(data["vertex_force_pN"].sum(axis=0), summary["net_optical_force_pN"], atol=1e-4)
+    assert summary["rays_traced"] == 2 * len(aperture_grid(3000)[0])
+    # the resolved scene re-runs as it is and equals what ran
+    resolved = load_scene(out / "scene.toml")
+    assert resolved.trap == load_scene(scene_path, {"trap.power_mW": 50}).trap
+    assert scene_from_dict(tomllib.loads((out / "scene.toml").read_text())).cell.mesh_level == 3
+    assert (out / "traction.png").stat().st_size > 10_000
+    assert not list(out.glob(".*"))  # no temporary files left behind
+
+
+def test_forces_refuses_scene_without_beams(tmp_path, capsys):
+    p = tmp_path / "nobeam.toml"
+    p.write_text("[cell]\nmesh_level = 2\n")
+    assert main(["forces", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert f"{p}:beams" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
