@@ -1,0 +1,77 @@
+"""Smooth-fit extents and modal amplitudes (warp_rbc/measures.py).
+
+References: an ellipsoid x²/a² + y²/b² + z²/c² = 1 has extents 2a, 2b, 2c; orthonormality of
+the real spherical harmonics (∫ Y Y' dΩ = δ); Legendre least squares recovers a field built
+from known P_n.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from warp_rbc.geometry import icosphere, signed_volume_um3
+from warp_rbc.measures import (area_um2, fit_degree_for, force_residual, legendre_amplitudes, real_sph_harm,
+                               smooth_extents_um, volume_um3)
+
+
+@pytest.mark.parametrize("level", [3, 5])
+def test_ellipsoid_extents(level):
+    # reference: extents of an ellipsoid with semi-axes (1.1, 1.0, 0.95)·ρ are 2× those
+    rho = 3.554
+    v = icosphere(rho, level).vertices_um * np.array([1.1, 1.0, 0.95]) + np.array([0.3, -0.2, 0.1])
+    ext = smooth_extents_um(v)
+    assert ext["major_axis_um"] == pytest.approx(2.2 * rho, rel=2e-6)
+    assert ext["minor_axis_um"] == pytest.approx(2.0 * rho, rel=2e-6)
+    assert ext["z_extent_um"] == pytest.approx(1.9 * rho, rel=2e-6)
+    assert ext["major_axis_vertices_um"] == pytest.approx(2.2 * rho, rel=1e-12)
+
+
+def test_smooth_fit_ignores_a_single_vertex_spike():
+    # reference: PHYSICS.md §8 — one displaced vertex is a mesh artifact, not a shape change
+    s = icosphere(3.554, 4)
+    v = s.vertices_um.copy()
+    i = int(np.argmax(v[:, 0]))
+    v[i, 0] += 0.3
+    ext = smooth_extents_um(v)
+    assert ext["major_axis_vertices_um"] == pytest.approx(7.108 + 0.3, rel=1e-12)
+    assert abs(ext["major_axis_um"] - 7.108) < 0.03
+
+
+def test_real_spherical_harmonics_are_orthonormal():
+    # reference: ∫ Y_lm Y_l'm' dΩ = δ, by Gauss–Legendre × uniform-φ quadrature (exact to degree 12)
+    xg, wg = np.polynomial.legendre.leggauss(20)
+    phi = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    th, ph = np.meshgrid(np.arccos(xg), phi, indexing="ij")
+    w = (wg[:, None] * np.full_like(phi, 2 * np.pi / 40)[None, :]).ravel()
+    y = real_sph_harm(th.ravel(), ph.ravel(), 12)
+    gram = (y * w[:, None]).T @ y
+    assert np.abs(gram - np.eye(len(gram))).max() < 1e-12
+
+
+def test_fit_degree_is_lowered_on_coarse_meshes():
+    assert fit_degree_for(10 * 4 ** 3 + 2) == 12
+    assert fit_degree_for(162) == 8
+
+
+def test_legendre_amplitudes_recover_a_known_field():
+    # reference: w(θ) = Σ a_n P_n(cos θ) radially, recovered by least squares
+    s = icosphere(3.554, 4)
+    X = s.vertices_um
+    n_hat = X / np.linalg.norm(X, axis=1)[:, None]
+    a_true = np.array([0.01, 0.0, -0.02, 0.005, 0.003])
+    w = np.polynomial.legendre.legval(n_hat[:, 2], a_true)
+    a = legendre_amplitudes(X, X + w[:, None] * n_hat, degree=6)
+    assert np.allclose(a[:5], a_true, atol=1e-12)
+    assert np.allclose(a[5:], 0, atol=1e-12)
+
+
+def test_volume_area_residual_helpers():
+    # reference: inscribed icosphere → 4πρ³/3 and 4πρ² from below, converging
+    s = icosphere(2.0, 5)
+    assert volume_um3(s.vertices_um, s.faces) == pytest.approx(4 / 3 * np.pi * 8, rel=2e-3)
+    assert volume_um3(s.vertices_um, s.faces) == signed_volume_um3(s.vertices_um, s.faces)
+    assert area_um2(s.vertices_um, s.faces) == pytest.approx(4 * np.pi * 4, rel=2e-3)
+    f = np.zeros((5, 3))
+    f[2] = [3.0, 4.0, 0.0]
+    assert force_residual(f, 2.0, 0.5) == pytest.approx(5.0)

@@ -1,0 +1,158 @@
+"""Every elastic force is minus the gradient of its energy twin; internal forces carry no net
+force or torque; rigid rotations cost nothing (hookean, springs, bending, area terms).
+
+References: the forces are defined as −∂E/∂x of the energies written in kernels/elastic.py and
+kernels/bending.py (jax-md's "every force derives from an energy", DESIGN.md); the checks are
+central finite differences of those energies in float64, and Newton's third law / Noether
+(translation and rotation invariance of an internal energy ⇒ ΣF = 0, Σx×F = 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from warp_rbc.bending import BendingTerm
+from warp_rbc.elastic import GlobalAreaTerm, LocalAreaTerm, MembraneTerm, SpringTerm
+from warp_rbc.geometry import icosphere
+from warp_rbc.model import Model, State
+from warp_rbc.scene import MembraneSpec
+from warp_rbc.volume import VolumePenaltyTerm
+
+RHO_UM, EH, NU, KAPPA = 3.554, 15.99, 0.5, 0.2
+
+
+def _model(level=2, **membrane):
+    spec = MembraneSpec(**{"Eh_uN_per_m": EH, "poisson_ratio": NU, "bending_modulus_pN_um": KAPPA, **membrane})
+    return Model.build(icosphere(RHO_UM, level), spec, precision="float64")
+
+
+def _term(name, model):
+    return {
+        "linear": lambda: MembraneTerm(model, "linear"),
+        "hookean": lambda: MembraneTerm(model, "hookean"),
+        "springs-linear": lambda: SpringTerm(model),
+        "springs-wlc": lambda: SpringTerm(model),
+        "local-area": lambda: LocalAreaTerm(model, 30.0),
+        "global-area": lambda: GlobalAreaTerm(model, 30.0),
+        "bending": lambda: BendingTerm(model, KAPPA),
+        "volume-penalty": lambda: VolumePenaltyTerm(model, 5.0),
+    }[name]()
+
+
+TERMS = ["linear", "hookean", "springs-linear", "springs-wlc", "local-area", "global-area", "bending", "volume-penalty"]
+ROTATION_FREE = ["hookean", "springs-linear", "springs-wlc", "local-area", "global-area", "bending", "volume-penalty"]
+
+
+def _spring_law(name):
+    return {"spring_law": "wlc"} if name == "springs-wlc" else {}
+
+
+def _deformed(model, seed=0, noise=0.05):
+    """A smooth stretch plus vertex noise (a fraction of the mean edge) of the rest shape."""
+    X = model.rest_vertices_um
+    rng = np.random.default_rng(seed)
+    x = X * np.array([1.12, 0.95, 0.9]) + 0.1 * np.sin(X[:, [1, 2, 0]])
+    return x + noise * model.mean_edge_um * rng.standard_normal(X.shape)
+
+
+def _forces(term, state):
+    state.f.zero_()
+    term.apply(state)
+    return state.forces_pN()
+
+
+@pytest.mark.parametrize("name", TERMS)
+def test_force_is_minus_energy_gradient(name):
+    # reference: central finite difference of the term's own energy, float64, step 1e-6 edge
+    model = _model(**_spring_law(name))
+    term = _term(name, model)
+    x = _deformed(model)
+    st = State(model, x)
+    f = _forces(term, st)
+    h = 1e-6 * model.mean_edge_um
+    rng = np.random.default_rng(1)
+    for _ in range(3):  # random global directions: every vertex at once
+        d = rng.standard_normal(x.shape)
+        st.set_positions(x + h * d)
+        ep = term.energy(st)
+        st.set_positions(x - h * d)
+        em = term.energy(st)
+        fd = -(ep - em) / (2 * h)
+        an = float(np.sum(f * d))
+        assert abs(fd - an) <= 1e-4 * abs(an), (name, fd, an)
+    # and single coordinates of the most loaded vertices
+    worst = np.argsort(-np.linalg.norm(f, axis=1))[:4]
+    for i in worst:
+        for c in range(3):
+            d = np.zeros_like(x)
+            d[i, c] = 1.0
+            st.set_positions(x + h * d)
+            ep = term.energy(st)
+            st.set_positions(x - h * d)
+            em = term.energy(st)
+            fd = -(ep - em) / (2 * h)
+            assert abs(fd - f[i, c]) <= 1e-4 * np.linalg.norm(f[i]), (name, i, c, fd, f[i, c])
+
+
+@pytest.mark.parametrize("name", TERMS)
+def test_internal_forces_have_no_net_force_or_torque(name):
+    # reference: translation/rotation invariance of the energy (Noether). The linear model is
+    # invariant under u → u + ω×X, so its torque vanishes about the rest positions X.
+    model = _model(**_spring_law(name))
+    term = _term(name, model)
+    x = _deformed(model, seed=2)
+    f = _forces(term, State(model, x))
+    scale = np.abs(f).sum()
+    assert scale > 0
+    assert np.linalg.norm(f.sum(axis=0)) < 1e-10 * scale
+    arm = model.rest_vertices_um if name == "linear" else x
+    assert np.linalg.norm(np.cross(arm, f).sum(axis=0)) < 1e-10 * scale * RHO_UM
+
+
+def _rotation(axis, angle):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+@pytest.mark.parametrize("name", ROTATION_FREE)
+def test_rigid_rotation_of_90_degrees_costs_nothing(name):
+    # reference: frame indifference — a rigidly rotated rest shape is stress-free
+    model = _model(level=3, **_spring_law(name))
+    term = _term(name, model)
+    x = (model.rest_vertices_um - 0.3) @ _rotation([1.0, 2.0, -0.5], np.pi / 2).T + np.array([0.7, -1.1, 2.0])
+    st = State(model, x)
+    f = _forces(term, st)
+    assert np.abs(f).max() < 1e-9 * EH * model.mean_edge_um
+    assert abs(term.energy(st)) < 1e-12 * EH * model.area0_um2
+
+
+def test_linear_model_is_not_rotation_invariant():
+    # reference: small-strain theory — a finite rotation R produces the spurious strain
+    # sym(R − I) ≠ 0, which is why `hookean` (Green strain) is the large-deformation model
+    model = _model(level=3)
+    x = model.rest_vertices_um @ _rotation([0.0, 0.0, 1.0], np.pi / 2).T
+    f = _forces(MembraneTerm(model, "linear"), State(model, x))
+    assert np.abs(f).max() > 1e-2 * EH * model.mean_edge_um
+
+
+def test_linear_model_forces_are_linear_in_displacement():
+    # reference: the small-strain energy is quadratic in u = x − X, so f(X + s·u) = s·f(X + u)
+    model = _model(level=3)
+    term = MembraneTerm(model, "linear")
+    u = _deformed(model) - model.rest_vertices_um
+    f1 = _forces(term, State(model, model.rest_vertices_um + u))
+    f100 = _forces(term, State(model, model.rest_vertices_um + 100 * u))
+    assert np.allclose(f100, 100 * f1, rtol=1e-9, atol=1e-9 * np.abs(f100).max())
+
+
+def test_bending_rest_sphere_carries_no_force_and_curvature_is_one_over_radius():
+    # reference: H0 = H(rest) makes the rest shape stress-free; Jülicher's H on a sphere → 1/ρ
+    model = _model(level=4)
+    term = BendingTerm(model, KAPPA)
+    st = State(model)
+    f = _forces(term, st)
+    assert np.abs(f).max() < 1e-12
+    h = term.rest_mean_curvature_per_um
+    assert abs(np.average(h, weights=model.vertex_area0_np) * RHO_UM - 1.0) < 2e-3

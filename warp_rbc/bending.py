@@ -1,0 +1,73 @@
+"""Bending term (kernels in ``warp_rbc.kernels.bending``): Jülicher's edge-based discrete mean
+curvature with per-vertex rest values,
+
+    E = Σ_i 2κ (H_i − H0_i)² A_i,   H_i = (1/4A_i) Σ_{e∋i} ℓ_e θ_e,   A_i = Σ_{f∋i} A_f/3,
+
+the discrete form of (κ/2)∫(2H − 2H0)² dA of PHYSICS.md §5 (rest shape stress-free). On a sphere
+of radius ρ its degree-n stiffness converges to κ(n−1)²(n+2)²/ρ⁴ (tests/test_membrane_theory.py).
+κ in pN·µm. Built only when κ > 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .kernels import bending as K
+from .model import Model, State, Term, launch_cmd
+
+
+class BendingTerm(Term):
+    name = "bending"
+
+    def __init__(self, model: Model, kappa_pN_um: float):
+        super().__init__(model)
+        self.kappa_pN_um = float(kappa_pN_um)
+        self.kappa = model.s(kappa_pN_um)
+        n, dt, dev = model.n_vertices, model.scalar, model.device
+        self._m = wp.zeros(n, dtype=dt, device=dev)
+        self._a = wp.zeros(n, dtype=dt, device=dev)
+        self._cm = wp.zeros(n, dtype=dt, device=dev)
+        self._ca = wp.zeros(n, dtype=dt, device=dev)
+        self._e = wp.zeros(n, dtype=dt, device=dev)
+        self._theta = wp.zeros(model.n_edges, dtype=dt, device=dev)
+        self._accumulate(model.X)
+        m_int, area = self._m.numpy().astype(np.float64), self._a.numpy().astype(np.float64)
+        self.rest_mean_curvature_per_um = m_int / area
+        self._h0 = wp.array(self.rest_mean_curvature_per_um.astype(model.np_dtype), dtype=dt, device=dev)
+
+    def _accumulate(self, x):
+        m = self.model
+        self._m.zero_()
+        self._a.zero_()
+        wp.launch(K.bending_vertex_area, m.n_faces, inputs=[x, m.faces, self._a], device=m.device)
+        wp.launch(K.bending_edge_curvature, m.n_edges, inputs=[x, m.edges, m.opposite, self._m, self._theta],
+                  device=m.device)
+
+    def _record(self, state):
+        m = self.model
+        # per-state scratch so that two states never share intermediate arrays
+        n, dt, dev = m.n_vertices, m.scalar, m.device
+        mi, ai, cm, ca = (wp.zeros(n, dtype=dt, device=dev) for _ in range(4))
+        theta = wp.zeros(m.n_edges, dtype=dt, device=dev)
+        return [mi.zero_, ai.zero_,
+                launch_cmd(K.bending_vertex_area, m.n_faces, [state.x, m.faces, ai], dev),
+                launch_cmd(K.bending_edge_curvature, m.n_edges, [state.x, m.edges, m.opposite, mi, theta], dev),
+                launch_cmd(K.bending_coefficients, n, [mi, ai, self._h0, self.kappa, cm, ca], dev),
+                launch_cmd(K.bending_edge_force, m.n_edges, [state.x, m.edges, m.opposite, theta, cm, state.f], dev),
+                launch_cmd(K.bending_face_force, m.n_faces, [state.x, m.faces, ca, state.f], dev)]
+
+    def mean_curvature_per_um(self, state: State) -> np.ndarray:
+        """H_i on the current shape (1/µm)."""
+        self._accumulate(state.x)
+        return self._m.numpy().astype(np.float64) / self._a.numpy().astype(np.float64)
+
+    def energy(self, state):
+        self._accumulate(state.x)
+        wp.launch(K.bending_energy, self.model.n_vertices, inputs=[self._m, self._a, self._h0, self.kappa, self._e],
+                  device=self.model.device)
+        return float(np.sum(self._e.numpy(), dtype=np.float64))
+
+    def describe(self):
+        return {"name": self.name, "bending_modulus_pN_um": self.kappa_pN_um,
+                "discretization": "Juelicher edge-based mean curvature, per-vertex rest values"}

@@ -1,0 +1,88 @@
+"""Prescribed loads (``[[loads]]``, kernels in ``warp_rbc.kernels.loads``).
+
+``uniform`` (pressure a), ``cos2`` (a·cos²θ about ``axis``, the optical-stretcher load of Guck et
+al. 2001) and ``legendre`` (a·P_n(cos θ)): outward normal tractions in Pa on the faces, θ measured
+from the cell centre. They follow the current shape (normals, areas and angles of the moving
+mesh) — except with the geometrically linear membrane, whose equilibrium is written on the
+reference configuration: there they act on the rest geometry (a dead load), which keeps the
+linear model exactly linear. ``point``: a force (pN) shared equally by the vertices within
+``radius_um`` of ``position_um`` on the rest shape (a dead load).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from .errors import SceneError
+from .kernels import loads as K
+from .model import Model, State, Term, launch_cmd
+from .scene import LoadSpec
+
+KINDS = {"uniform": K.UNIFORM, "cos2": K.COS2, "legendre": K.LEGENDRE}
+
+
+class TractionLoadTerm(Term):
+    def __init__(self, model: Model, spec: LoadSpec, follower: bool | None = None):
+        super().__init__(model)
+        self.spec = spec
+        self.follower = (model.membrane.model != "linear") if follower is None else bool(follower)
+        self.name = f"load-{spec.kind}"
+        axis = np.asarray(spec.axis, dtype=np.float64)
+        self.axis = axis / np.linalg.norm(axis)
+
+    def _inputs(self, geom, out) -> list:
+        m = self.model
+        return [geom, m.faces, KINDS[self.spec.kind], int(self.spec.degree), m.s(self.spec.amplitude_Pa),
+                m.vec(self.axis), m.vec(m.center_um), out]
+
+    def _record(self, state):
+        m = self.model
+        if self.follower:
+            return [launch_cmd(K.traction_load, m.n_faces, self._inputs(state.x, state.f), m.device)]
+        # a dead load: computed once on the rest shape, then added
+        cached = wp.zeros(m.n_vertices, dtype=m.vec3, device=m.device)
+        wp.launch(K.traction_load, m.n_faces, inputs=self._inputs(m.X, cached), device=m.device)
+        return [launch_cmd(K.add_forces, m.n_vertices, [cached, state.f], m.device)]
+
+    def describe(self):
+        d = {"name": self.name, "amplitude_Pa": self.spec.amplitude_Pa, "follower": self.follower}
+        if self.spec.kind != "uniform":
+            d["axis"] = list(self.axis)
+        if self.spec.kind == "legendre":
+            d["degree"] = self.spec.degree
+        return d
+
+
+class PointLoadTerm(Term):
+    name = "load-point"
+
+    def __init__(self, model: Model, spec: LoadSpec, source: str = "<scene>", index: int = 0):
+        super().__init__(model)
+        self.spec = spec
+        d = np.linalg.norm(model.rest_vertices_um - np.asarray(spec.position_um), axis=1)
+        idx = np.flatnonzero(d <= spec.radius_um)
+        if len(idx) == 0:
+            raise SceneError(source, f"loads[{index}].radius_um",
+                             f"no vertex within {spec.radius_um} µm of {list(spec.position_um)} "
+                             f"(nearest at {d.min():.4g} µm)", f"a radius >= {d.min():.4g}")
+        self.vertices = idx.astype(np.int32)
+        self._idx = wp.array(self.vertices, dtype=wp.int32, device=model.device)
+        self._each = model.vec(np.asarray(spec.force_pN) / len(idx))
+
+    def _record(self, state):
+        m = self.model
+        return [launch_cmd(K.point_load, len(self.vertices), [self._idx, self._each, state.f], m.device)]
+
+    def describe(self):
+        return {"name": self.name, "force_pN": list(self.spec.force_pN), "vertices": len(self.vertices)}
+
+
+def build_load_terms(model: Model, source: str = "<scene>") -> list[Term]:
+    terms: list[Term] = []
+    for i, spec in enumerate(model.loads):
+        if spec.kind == "point":
+            terms.append(PointLoadTerm(model, spec, source, i))
+        elif spec.amplitude_Pa != 0.0:
+            terms.append(TractionLoadTerm(model, spec))
+    return terms

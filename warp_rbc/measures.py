@@ -1,0 +1,171 @@
+"""Measures of a cell shape: smooth-fit extents, volume, area, residual, modal amplitudes.
+
+Single vertices carry mesh artifacts (PHYSICS.md §8), so extents are read from a smooth fit: real
+spherical harmonics of r(θ, φ) about the centroid, to degree 12, by least squares; the extents
+along x, y, z of the fitted surface are found on a 0.5° θ–φ grid with a parabolic refinement of
+each extremum (DESIGN.md, summary keys).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy import special
+
+from .geometry import face_normals_areas, signed_volume_um3
+
+FIT_DEGREE = 12
+
+
+def fit_degree_for(n_points: int, degree: int = FIT_DEGREE) -> int:
+    """The fit degree, lowered on coarse meshes so that there are ≥ 2 points per coefficient."""
+    return int(max(0, min(degree, np.floor(np.sqrt(n_points / 2.0)) - 1)))
+
+
+def _lm(degree: int) -> tuple[np.ndarray, np.ndarray]:
+    ls, ms = [], []
+    for l in range(degree + 1):
+        for m in range(-l, l + 1):
+            ls.append(l)
+            ms.append(m)
+    return np.array(ls), np.array(ms)
+
+
+def _legendre_part(theta: np.ndarray, degree: int) -> np.ndarray:
+    """(N, K): the θ factor of each real SH, Y_l^|m|(θ, 0)·(√2 (−1)^m for m ≠ 0)
+    (normalized associated Legendre functions of scipy.special, Condon–Shortley phase)."""
+    l, m = _lm(degree)
+    # (scipy 1.17 returns unnormalized values at exactly z = ±1: stay a hair inside)
+    z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
+    p = special.assoc_legendre_p_all(degree, degree, z, norm=True)[0]  # (L+1, 2L+1, N)
+    y = p[l, np.abs(m), :].T / np.sqrt(2.0 * np.pi)
+    scale = np.where(m == 0, 1.0, np.sqrt(2.0) * (-1.0) ** np.abs(m))
+    return y * scale[None, :]
+
+
+def _trig_part(phi: np.ndarray, degree: int) -> np.ndarray:
+    """(N, K): cos(mφ) for m ≥ 0, sin(|m|φ) for m < 0."""
+    _, m = _lm(degree)
+    k = np.arange(degree + 1)
+    c = np.cos(phi[:, None] * k[None, :])
+    sn = np.sin(phi[:, None] * k[None, :])
+    return np.where(m[None, :] >= 0, c[:, np.abs(m)], sn[:, np.abs(m)])
+
+
+def real_sph_harm(theta: np.ndarray, phi: np.ndarray, degree: int) -> np.ndarray:
+    """(N, (degree+1)²) orthonormal real spherical harmonics at polar angle θ, azimuth φ."""
+    return _legendre_part(theta, degree) * _trig_part(phi, degree)
+
+
+def fit_radius_sh(vertices_um: np.ndarray, degree: int = FIT_DEGREE, center_um=None):
+    """Least-squares real-SH fit of r(θ, φ) about ``center_um`` (default: vertex centroid).
+    Returns (center, coefficients, degree used, rms residual in µm)."""
+    v = np.asarray(vertices_um, dtype=np.float64)
+    c = v.mean(axis=0) if center_um is None else np.asarray(center_um, dtype=np.float64)
+    rel = v - c
+    r = np.linalg.norm(rel, axis=1)
+    theta = np.arccos(np.clip(rel[:, 2] / r, -1.0, 1.0))
+    phi = np.arctan2(rel[:, 1], rel[:, 0])
+    deg = fit_degree_for(len(v), degree)
+    basis = real_sph_harm(theta, phi, deg)
+    # normal equations (well conditioned for points spread over the sphere), lstsq as fallback
+    try:
+        coef = np.linalg.solve(basis.T @ basis, basis.T @ r)
+    except np.linalg.LinAlgError:
+        coef, *_ = np.linalg.lstsq(basis, r, rcond=None)
+    rms = float(np.sqrt(np.mean((basis @ coef - r) ** 2)))
+    return c, coef, deg, rms
+
+
+@lru_cache(maxsize=8)
+def _grid(degree: int, n_theta: int, n_phi: int):
+    theta = np.linspace(0.0, np.pi, n_theta)
+    phi = np.linspace(-np.pi, np.pi, n_phi, endpoint=False)
+    lp = _legendre_part(theta, degree)           # (nθ, K)
+    tp = _trig_part(phi, degree)                 # (nφ, K)
+    _, m = _lm(degree)
+    onehot = (m[:, None] == np.arange(-degree, degree + 1)[None, :]).astype(float)  # (K, 2L+1)
+    trig_m = (tp @ onehot / np.maximum(onehot.sum(axis=0), 1)[None, :]).T        # (2L+1, nφ)
+    return theta, phi, lp, onehot, trig_m
+
+
+def _surface_grid(center, coef, degree, n_theta=361, n_phi=720):
+    theta, phi, lp, onehot, trig_m = _grid(degree, n_theta, n_phi)
+    r = ((lp * coef[None, :]) @ onehot) @ trig_m     # (nθ, nφ)
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    return (center[0] + r * st * np.cos(phi)[None, :], center[1] + r * st * np.sin(phi)[None, :],
+            center[2] + r * ct * np.ones_like(phi)[None, :])
+
+
+def _refined_extreme(g: np.ndarray, sign: float) -> float:
+    """Max of sign·g on a (θ, φ-periodic) grid, refined by a parabola through neighbours in each direction."""
+    h = sign * g
+    i, j = np.unravel_index(np.argmax(h), h.shape)
+    best = h[i, j]
+    corr = 0.0
+    if 0 < i < h.shape[0] - 1:
+        a, b = h[i - 1, j], h[i + 1, j]
+        den = a - 2 * best + b
+        if den < 0:
+            corr += -0.125 * (b - a) ** 2 / den
+    jm, jp = (j - 1) % h.shape[1], (j + 1) % h.shape[1]
+    a, b = h[i, jm], h[i, jp]
+    den = a - 2 * best + b
+    if den < 0:
+        corr += -0.125 * (b - a) ** 2 / den
+    return sign * (best + corr)
+
+
+def smooth_extents_um(vertices_um: np.ndarray, degree: int = FIT_DEGREE) -> dict:
+    """Extents (µm) along x, y, z of the degree-12 real-SH fit of r(θ, φ) about the vertex
+    centroid — ``major_axis_um`` (x), ``minor_axis_um`` (y), ``z_extent_um`` — beside the raw
+    vertex extents ``*_vertices_um``, the fit degree and its rms residual ``fit_rms_um``."""
+    v = np.asarray(vertices_um, dtype=np.float64)
+    c, coef, deg, rms = fit_radius_sh(v, degree)
+    gx, gy, gz = _surface_grid(c, coef, deg)
+    ext = [_refined_extreme(g, 1.0) - _refined_extreme(g, -1.0) for g in (gx, gy, gz)]
+    raw = v.max(axis=0) - v.min(axis=0)
+    return {
+        "major_axis_um": float(ext[0]), "minor_axis_um": float(ext[1]), "z_extent_um": float(ext[2]),
+        "major_axis_vertices_um": float(raw[0]), "minor_axis_vertices_um": float(raw[1]),
+        "z_extent_vertices_um": float(raw[2]), "fit_degree": deg, "fit_rms_um": rms,
+    }
+
+
+def vertex_extents_um(vertices_um: np.ndarray) -> np.ndarray:
+    v = np.asarray(vertices_um, dtype=np.float64)
+    return v.max(axis=0) - v.min(axis=0)
+
+
+def volume_um3(vertices_um: np.ndarray, faces: np.ndarray) -> float:
+    """Enclosed volume (µm³), float64."""
+    return signed_volume_um3(vertices_um, faces)
+
+
+def area_um2(vertices_um: np.ndarray, faces: np.ndarray) -> float:
+    """Surface area (µm²), float64."""
+    return float(face_normals_areas(vertices_um, faces)[1].sum())
+
+
+def force_residual(forces_pN: np.ndarray, Eh_uN_per_m: float, mean_edge_um: float) -> float:
+    """Largest vertex force (pN) relative to Eh × mean edge length (the solver's convergence
+    measure, ``solver.force_tolerance``)."""
+    f = np.asarray(forces_pN, dtype=np.float64)
+    return float(np.sqrt(np.max(np.einsum("ij,ij->i", f, f))) / (Eh_uN_per_m * mean_edge_um))
+
+
+def legendre_amplitudes(rest_um: np.ndarray, current_um: np.ndarray, axis=(0.0, 0.0, 1.0), degree: int = 8,
+                        center_um=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """Least-squares amplitudes a_n (µm), n = 0..degree, of the radial displacement
+    w = (x − X)·X̂ at the material points, w(θ) ≈ Σ a_n P_n(cos θ), θ the rest angle about ``axis``
+    (the modal comparison of PHYSICS.md §8)."""
+    X = np.asarray(rest_um, dtype=np.float64) - np.asarray(center_um)
+    x = np.asarray(current_um, dtype=np.float64) - np.asarray(center_um)
+    n_hat = X / np.linalg.norm(X, axis=1)[:, None]
+    w = np.einsum("ij,ij->i", x - X, n_hat)
+    a = np.asarray(axis, dtype=np.float64)
+    cos_t = n_hat @ (a / np.linalg.norm(a))
+    basis = np.stack([special.eval_legendre(n, cos_t) for n in range(degree + 1)], axis=1)
+    coef, *_ = np.linalg.lstsq(basis, w, rcond=None)
+    return coef

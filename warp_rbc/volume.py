@@ -1,0 +1,133 @@
+"""Enclosed volume (kernels in ``warp_rbc.kernels.volume``): ``conserved``, ``penalty``, ``free``.
+
+``conserved`` (incompressible interior, PHYSICS.md §5): a constraint. Before integration the
+force gets the Lagrange multiplier p g (g = ∂V/∂x, p = −(g·M⁻¹f)/(g·M⁻¹g), the interior pressure
+in Pa) so that the accelerations keep the volume; after integration one Newton step along M⁻¹g
+puts the volume back on V0 (accumulated in float64) and the velocity component along g is
+removed. ``penalty``: a force term W = K(V − V0)²/(2V0), K = bulk_modulus_Pa, pressure
+−K(V − V0)/V0. ``free``: nothing is built.
+"""
+
+from __future__ import annotations
+
+import weakref
+
+import numpy as np
+import warp as wp
+
+from .constraints import Constraint
+from .kernels import volume as K
+from .model import Model, State, Term, launch_cmd
+
+
+class _VolumeScratch:
+    def __init__(self, model: Model):
+        self.grad = wp.zeros(model.n_vertices, dtype=model.vec3, device=model.device)
+        self.sums = wp.zeros(4, dtype=wp.float64, device=model.device)
+        self.pressure = wp.zeros(1, dtype=wp.float64, device=model.device)
+
+
+def volume_um3(model: Model, x) -> float:
+    """Enclosed volume (µm³) of positions ``x`` (a Warp array), summed in float64."""
+    s = _VolumeScratch(model)
+    wp.launch(K.volume_gradient, model.n_faces, inputs=[x, model.faces, s.sums, s.grad], device=model.device)
+    return float(s.sums.numpy()[K.VOLUME])
+
+
+class VolumeConstraint(Constraint):
+    """Holds the enclosed volume at V0 (the rest volume) to float64 round-off each step."""
+
+    name = "volume-conserved"
+
+    def __init__(self, model: Model):
+        super().__init__(model)
+        self._scratch: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+    def _s(self, state) -> _VolumeScratch:
+        s = self._scratch.get(state)
+        if s is None:
+            s = self._scratch[state] = _VolumeScratch(self.model)
+            self.refresh(state)
+        return s
+
+    def refresh(self, state: State) -> None:
+        s = self._s(state) if state in self._scratch else None
+        if s is None:
+            return
+        m = self.model
+        s.sums.zero_()
+        s.grad.zero_()
+        wp.launch(K.volume_gradient, m.n_faces, inputs=[state.x, m.faces, s.sums, s.grad], device=m.device)
+
+    def _record(self, state, which):
+        m, s = self.model, self._s(state)
+        n = m.n_vertices
+        if which == "force":
+            # the gradient is the one evaluated after the previous step (or by refresh)
+            return [s.sums.zero_,
+                    launch_cmd(K.constraint_dots, n, [s.grad, m.inv_mass, state.f, state.v, s.sums], m.device),
+                    launch_cmd(K.project_force, n, [s.grad, s.sums, state.f, s.pressure], m.device)]
+        return [s.sums.zero_, s.grad.zero_,
+                launch_cmd(K.volume_gradient, m.n_faces, [state.x, m.faces, s.sums, s.grad], m.device),
+                launch_cmd(K.constraint_dots, n, [s.grad, m.inv_mass, state.f, state.v, s.sums], m.device),
+                launch_cmd(K.correct_volume, n, [s.grad, m.inv_mass, s.sums, wp.float64(m.volume0_um3), state.x,
+                                                 state.v], m.device)]
+
+    def pressure_Pa(self, state: State) -> float:
+        return float(self._s(state).pressure.numpy()[0])
+
+    def describe(self):
+        return {"name": self.name, "volume0_um3": self.model.volume0_um3}
+
+
+class VolumePenaltyTerm(Term):
+    """W = K (V − V0)²/(2 V0) with K the bulk modulus (Pa)."""
+
+    name = "volume-penalty"
+
+    def __init__(self, model: Model, bulk_modulus_Pa: float):
+        super().__init__(model)
+        self.bulk_modulus_Pa = float(bulk_modulus_Pa)
+        self._scratch: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+    def _s(self, state):
+        s = self._scratch.get(state)
+        if s is None:
+            s = self._scratch[state] = _VolumeScratch(self.model)
+        return s
+
+    def _record(self, state):
+        m, s = self.model, self._s(state)
+        return [s.sums.zero_, s.grad.zero_,
+                launch_cmd(K.volume_gradient, m.n_faces, [state.x, m.faces, s.sums, s.grad], m.device),
+                launch_cmd(K.volume_penalty_force, m.n_vertices, [s.grad, s.sums, wp.float64(m.volume0_um3),
+                                                                  wp.float64(self.bulk_modulus_Pa), state.f,
+                                                                  s.pressure], m.device)]
+
+    def pressure_Pa(self, state: State) -> float:
+        v = volume_um3(self.model, state.x)
+        return -self.bulk_modulus_Pa * (v - self.model.volume0_um3) / self.model.volume0_um3
+
+    def energy(self, state):
+        v0 = self.model.volume0_um3
+        return 0.5 * self.bulk_modulus_Pa * (volume_um3(self.model, state.x) - v0) ** 2 / v0
+
+    def describe(self):
+        return {"name": self.name, "bulk_modulus_Pa": self.bulk_modulus_Pa}
+
+
+def build_volume(model: Model) -> tuple[list[Term], list[Constraint]]:
+    """(terms, constraints) for the ``[volume]`` table."""
+    mode = model.volume.mode
+    if mode == "conserved":
+        return [], [VolumeConstraint(model)]
+    if mode == "penalty":
+        return [VolumePenaltyTerm(model, model.volume.bulk_modulus_Pa)], []
+    return [], []
+
+
+def enclosed_volume_um3(vertices_um: np.ndarray, faces: np.ndarray) -> float:
+    """Host-side float64 volume (µm³) of a vertex array."""
+    from .geometry import signed_volume_um3
+
+    return signed_volume_um3(vertices_um, faces)
