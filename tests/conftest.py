@@ -1,6 +1,7 @@
 """Shared test set-up: Warp initialised once, quietly, on the CPU."""
 
-import matplotlib
+import warp_rbc  # noqa: F401  (first: it sets the BLAS thread count before NumPy loads)
+import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 

@@ -18,8 +18,8 @@ from warp_rbc.errors import InstabilityError, SceneError
 from warp_rbc.geometry import icosphere
 from warp_rbc.integrate import estimate_stiffness, make_solver
 from warp_rbc.model import Model, State
-from warp_rbc.scene import ConstraintsSpec, LoadSpec, MembraneSpec, VolumeSpec, scene_from_dict
-from warp_rbc.simulation import Simulation, Stepper, build_constraint_list, build_terms
+from warp_rbc.scene import MembraneSpec, scene_from_dict
+from warp_rbc.simulation import Simulation, Stepper, build_terms
 
 RHO_UM = 3.554
 

@@ -289,3 +289,21 @@ def test_refit_follows_moved_vertices(sphere4):
     a = t.trace(moved)
     b = tracer(Surface(moved, sphere4.faces), beams).trace()
     assert np.allclose(a.vertex_force_pN, b.vertex_force_pN, atol=1e-4 * np.abs(b.vertex_force_pN).max())
+
+
+def test_net_force_symmetry_of_the_dual_trap(sphere4):
+    # Mirror symmetry: two beams at ±D/2 with the same polarization (or both circular) push equally
+    # and oppositely in x, so F_x = F_y = 0 up to ray sampling; the paper's x/y-polarized pair leaves
+    # a small F_x (the two beams' Fresnel coefficients differ), which flips sign when the
+    # polarizations are swapped (the swap is the mirror image x → −x of the icosphere set-up).
+    def net(pols):
+        beams = beams_of_trap(TrapSpec(separation_um=5.07, rays_per_beam=20000, polarizations=pols))
+        return tracer(sphere4, beams).trace().net_force_pN
+
+    for pols in (["x", "x"], ["y", "y"], ["circular", "circular"]):
+        f = net(pols)
+        assert abs(f[0]) < 1e-3 * abs(f[2]) and abs(f[1]) < 1e-3 * abs(f[2])
+    xy, yx = net(["x", "y"]), net(["y", "x"])
+    print(f"x/y pair: F = {xy}, swapped: {yx} pN")
+    assert 0.005 < abs(xy[0] / xy[2]) < 0.1
+    assert xy[0] == pytest.approx(-yx[0], rel=1e-3) and xy[2] == pytest.approx(yx[2], rel=1e-3)

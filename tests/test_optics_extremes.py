@@ -8,7 +8,7 @@ from reference_tracer import PN_PER_MW
 from warp_rbc.beams import RaySet
 from warp_rbc.geometry import face_normals_areas, icosphere
 from warp_rbc.optics import OpticalTracer
-from warp_rbc.scene import BeamSpec, OpticsSpec, TrapSpec, beams_of_trap
+from warp_rbc.scene import OpticsSpec, TrapSpec, beams_of_trap
 
 RHO = 3.554
 

@@ -92,6 +92,27 @@ def cmd_run(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    """One run per value (and per mode): sweep.csv and a Fig. 7-style plot, each run in its folder."""
+    from .scene import parse_value
+    from .sweep import PAPER_SEPARATIONS_UM, plan, run_sweep
+
+    path = Path(args.scene)
+    overrides = _parse_sets(args.set)
+    scene = load_scene(path, overrides)
+    values = [parse_value(v) for v in args.values.split(",")] if args.values else list(PAPER_SEPARATIONS_UM)
+    modes = [m.strip() for m in args.modes.split(",")] if args.modes else [scene.solver.mode]
+    out = _out_dir(args, path)
+    tasks = plan(path, args.param, values, modes, out, overrides, device=args.device)
+    summaries = run_sweep(tasks, args.param, out, title=scene.title)
+    if not args.quiet:
+        for task, s in zip(tasks, summaries):
+            print(f"{s['mode']:>9} {args.param} = {task.overrides[args.param]!s:>6}: major axis "
+                  f"{s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), {s['wall_time_s']:.2f} s")
+        print(f"wrote {out}/sweep.csv and sweep.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="warp-rbc", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"warp-rbc {__version__}")
@@ -107,10 +128,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     common(sub.add_parser("run", help="simulate the cell to equilibrium or through time"))
     common(sub.add_parser("forces", help="optical forces only, on the shape as given"))
+    sweep = sub.add_parser("sweep", help="one run per value of a scene key; sweep.csv and a Fig. 7-style plot")
+    common(sweep)
+    sweep.add_argument("--param", default="trap.separation_um", help="the scene key to sweep (dotted)")
+    sweep.add_argument("--values", help="comma-separated values (default: the paper's separations)")
+    sweep.add_argument("--modes", help="comma-separated solver modes to run at each value (default: the scene's)")
     return parser
 
 
-COMMANDS = {"run": cmd_run, "forces": cmd_forces}
+COMMANDS = {"run": cmd_run, "forces": cmd_forces, "sweep": cmd_sweep}
 
 
 def main(argv: list[str] | None = None) -> int:

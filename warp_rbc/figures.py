@@ -57,3 +57,19 @@ def traction_figure(vertices_um, faces, vertex_traction_Pa, path, title: str = "
     if title:
         fig.suptitle(title)
     return save(fig, path)
+
+
+def sweep_figure(curves: dict, param: str, path, title: str = "", ylabel: str = "major axis (µm)") -> Path:
+    """The paper's Fig. 7 style: the measured axis against the swept value, one curve per mode."""
+    fig, ax = plt.subplots(figsize=(6.0, 4.2))
+    markers = {"analytic": "s--", "static": "^--", "iterative": "o-", "dynamic": "d-"}
+    for mode, (xs, ys) in curves.items():
+        order = np.argsort(xs)
+        ax.plot(np.asarray(xs)[order], np.asarray(ys)[order], markers.get(mode, "o-"), label=str(mode), ms=5)
+    label = "beam separation D (µm)" if param == "trap.separation_um" else param
+    ax.set(xlabel=label, ylabel=ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    if title:
+        ax.set_title(title)
+    return save(fig, path)

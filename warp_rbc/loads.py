@@ -16,7 +16,7 @@ import warp as wp
 
 from .errors import SceneError
 from .kernels import loads as K
-from .model import Model, State, Term, launch_cmd
+from .model import Model, Term, launch_cmd
 from .scene import LoadSpec
 
 KINDS = {"uniform": K.UNIFORM, "cos2": K.COS2, "legendre": K.LEGENDRE}

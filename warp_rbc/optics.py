@@ -16,7 +16,9 @@ import warp as wp
 
 from .beams import RaySet, rays_of_beams
 from .geometry import face_normals_areas, is_convex, mean_edge_length_um, vertex_normals_areas
+from .kernels import loads as kernels_loads
 from .kernels import optics as kern
+from .model import Term, launch_cmd
 from .runtime import init_warp
 
 PN_PER_MW = kern.PN_PER_MW
@@ -181,3 +183,39 @@ def _volume_centroid(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
     if abs(total) < 1e-300:
         return v.mean(axis=0)
     return ((a + b + c) / 4.0 * vol[:, None]).sum(axis=0) / total
+
+
+class OpticalTerm(Term):
+    """The optical force as a membrane force term: vertex forces from the last trace, held as a
+    dead load between retraces (``retrace`` recomputes them on the current shape, BVH refitted)."""
+
+    name = "optical"
+
+    def __init__(self, model, scene, device: str = "cpu"):
+        super().__init__(model)
+        self.tracer = OpticalTracer(model.rest_vertices_um, model.faces_np, scene.beams,
+                                    scene.medium.refractive_index, scene.cell.refractive_index, scene.optics,
+                                    device=device)
+        self.forces = wp.zeros(model.n_vertices, dtype=model.vec3, device=model.device)
+        self.last: OpticalForces | None = None
+        self.retraces = 0
+        self.trace_time_s = 0.0
+
+    def retrace(self, vertices_um) -> OpticalForces:
+        self.last = self.tracer.trace(vertices_um)
+        self.forces.assign(self.last.vertex_force_pN.astype(self.model.np_dtype))
+        self.retraces += 1
+        self.trace_time_s += self.last.wall_time_s
+        return self.last
+
+    def set_beams(self, beams) -> None:
+        self.tracer.set_beams(beams)
+
+    def _record(self, state):
+        m = self.model
+        return [launch_cmd(kernels_loads.add_forces, m.n_vertices, [self.forces, state.f], m.device)]
+
+    def describe(self) -> dict:
+        rays = len(self.tracer.rays) if self.tracer.rays is not None else 0
+        return {"name": self.name, "beams": len(self.tracer.beams), "rays": rays,
+                "max_events": self.tracer.max_events, "retraces": self.retraces}

@@ -1,5 +1,6 @@
-"""A run: the Model and State of a scene, its force terms and constraints, a solver, and the
-outputs of DESIGN.md (summary.json, history.csv, scene.toml, a PNG of the history).
+"""A run: the Model and State of a scene, its force terms (the optics among them) and
+constraints, a solver, the coupling modes of DESIGN.md, and the outputs (summary.json,
+history.csv, cell.usdc, scene.toml, a PNG of the history).
 
 Force assembly is an explicit list of term objects, each with ``apply(state)`` adding into
 ``state.f`` (elastic ▸ bending ▸ volume ▸ loads ▸ ``extra_terms``), then the constraints'
@@ -22,16 +23,21 @@ from .constraints import Constraint, build_constraints
 from .elastic import build_elastic_terms
 from .errors import InstabilityError, SceneError
 from .integrate import StiffnessEstimate, Solver, estimate_stiffness, make_solver
-from .io import atomic_write, atomic_write_csv, atomic_write_json, write_resolved_scene
+from .analytic import AnalyticResponse, sphere_response
+from .io import atomic_write, atomic_write_json, write_resolved_scene
 from .kernels import integrate as KI
-from .loads import build_load_terms
+from .loads import PointLoadTerm, TractionLoadTerm, build_load_terms
 from .model import Model, State, Term
-from .progress import Progress
+from .optics import OpticalTerm
+from .recorder import HISTORY_COLUMNS, Recorder  # noqa: F401 (HISTORY_COLUMNS: the history contract)
 from .scene import Scene
-from .volume import VolumeConstraint, VolumePenaltyTerm, build_volume, volume_um3
+from .volume import VolumeConstraint, VolumePenaltyTerm, build_volume
 
-HISTORY_COLUMNS = ["step", "time_s", "major_axis_um", "minor_axis_um", "z_extent_um", "volume_um3", "residual",
-                   "retraces", "pressure_Pa", "elastic_energy_pN_um"]
+#: degree of the spherical-harmonic expansion in the analytic mode (capped by the mesh)
+ANALYTIC_DEGREE = 40
+#: retraces of the iterative mode before it gives up, and the share of max_steps one relaxation gets
+MAX_ITERATIONS = 50
+ITERATION_SHARE = 40
 #: a run stops as unstable when the elastic energy exceeds this × Eh × A0 (≈ 100 % strain everywhere)
 ENERGY_RUNAWAY_FACTOR = 1.0
 CHECK_EVERY = 20
@@ -133,9 +139,11 @@ class Stepper:
         return energy
 
     def relax(self, state: State, max_steps: int, force_tolerance: float, shape_tolerance: float,
-              on_check=None) -> RelaxInfo:
+              on_check=None, retrace=None) -> RelaxInfo:
         """Step until residual < force_tolerance and the relative change of the vertex extents
-        between checks < shape_tolerance (checked every ``check_every`` steps), or max_steps."""
+        between checks < shape_tolerance (checked every ``check_every`` steps), or max_steps.
+        ``retrace(state, x, settled)``, when given, is asked at every check whether it renewed a
+        load (the optics): a run that would have settled goes on while it says so."""
         t0 = time.perf_counter()
         for c in self.constraints:
             c.refresh(state)
@@ -154,7 +162,10 @@ class Stepper:
             prev = ext
             if on_check is not None:
                 on_check(state, res, energy, x)
-            if res < force_tolerance and change < shape_tolerance:
+            settled = res < force_tolerance and change < shape_tolerance
+            if retrace is not None and retrace(state, x, settled):
+                continue
+            if settled:
                 converged = True
                 break
         return RelaxInfo(converged, done, res, change, time.perf_counter() - t0)
@@ -167,13 +178,14 @@ class RunResult:
 
 
 class Simulation:
-    """A scene's membrane simulation. ``extra_terms`` (or :meth:`add_term`) takes further force
-    terms (objects with ``apply(state)``), e.g. the optical traction."""
+    """A scene's simulation: the membrane under its loads and, when the scene has beams, the
+    radiation stress, coupled as ``solver.mode`` says (DESIGN.md): ``analytic`` (membrane theory
+    of the sphere), ``static`` (dead optical load of the rest shape), ``iterative`` (the paper's
+    loop: equilibrium, retrace on the deformed mesh, repeat) or ``dynamic`` (retraced while the
+    mesh moves). ``add_term`` takes further force terms (objects with ``apply(state)``)."""
 
     def __init__(self, scene: Scene, device: str = "cpu", base_dir: str | Path | None = None,
                  precision: str = "float64"):
-        if scene.beams:
-            raise NotImplementedError("optical coupling")
         self.scene = scene
         self.base_dir = Path(base_dir) if base_dir is not None else (
             Path(scene.source).parent if scene.source and not scene.source.startswith("<") else None)
@@ -187,13 +199,24 @@ class Simulation:
             raise SceneError(scene.source, "membrane.viscosity_pN_s_per_um",
                              "membrane viscosity with a time-resolved integrator is not available yet",
                              "0, or integrator = \"fire\" (equilibrium does not depend on it)")
+        self.mode = scene.solver.mode if scene.beams else "equilibrium"
+        if self.mode == "analytic" and scene.cell.shape != "sphere":
+            raise SceneError(scene.source, "solver.mode", "analytic mode is the membrane theory of a sphere",
+                             'cell.shape = "sphere", or another mode')
         self.terms: list[Term] = build_terms(self.model, scene.source)
         self.extra_terms: list[Term] = []
+        self.optics: OpticalTerm | None = OpticalTerm(self.model, scene, device) if scene.beams else None
+        if self.optics is not None and self.mode != "analytic":
+            self.extra_terms.append(self.optics)
         self.constraints = build_constraint_list(self.model)
         self.stiffness: StiffnessEstimate = estimate_stiffness(self.model, self.terms)
         self.solver = make_solver(self.model, scene.solver.integrator, scene.solver.dt_s, self.stiffness,
                                   source=scene.source)
         self.state = State(self.model)
+        self.check_every = min(CHECK_EVERY, scene.solver.retrace_every) if self.mode == "dynamic" else CHECK_EVERY
+        self.analytic: AnalyticResponse | None = None
+        self.iterations = 0
+        self.iteration_extents: list[dict] = []  # smooth-fit extents of each equilibrium of the iterative mode
         self._stepper: Stepper | None = None
 
     # ---- API of DESIGN.md
@@ -204,6 +227,13 @@ class Simulation:
     @property
     def faces(self) -> np.ndarray:
         return self.model.faces_np
+
+    def optical_forces(self) -> np.ndarray:
+        """(V, 3) optical vertex forces (pN) on the current shape (zeros for a scene without beams);
+        the load a running simulation holds is not changed."""
+        if self.optics is None:
+            return np.zeros((self.model.n_vertices, 3))
+        return self.optics.tracer.trace(self.vertices).vertex_force_pN
 
     def add_term(self, term: Term) -> None:
         self.extra_terms.append(term)
@@ -216,71 +246,145 @@ class Simulation:
     @property
     def stepper(self) -> Stepper:
         if self._stepper is None or self._stepper.terms != self.all_terms:
-            self._stepper = Stepper(self.model, self.all_terms, self.constraints, self.solver)
+            self._stepper = Stepper(self.model, self.all_terms, self.constraints, self.solver, self.check_every)
         return self._stepper
 
+    @property
+    def retraces(self) -> int:
+        return self.optics.retraces if self.optics is not None else 0
+
     def run(self, out_dir: str | Path | None = None, quiet: bool = False) -> RunResult:
-        """Relax to equilibrium (or max_steps) under the scene's loads; write the outputs into
-        ``out_dir`` (each file atomically) when given."""
-        scene, model, stepper, state = self.scene, self.model, self.stepper, self.state
+        """Run the scene's mode to equilibrium (or max_steps); write the outputs into ``out_dir``
+        (each file atomically, history and USD at every checkpoint) when given."""
+        from . import __version__
+
+        scene, model = self.scene, self.model
         out = Path(out_dir) if out_dir is not None else None
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
             write_resolved_scene(out, scene)
         t0 = time.perf_counter()
         rest = measures.smooth_extents_um(model.rest_vertices_um)
-        history: dict[str, list] = {k: [] for k in HISTORY_COLUMNS}
-        progress = Progress(scene.solver.max_steps, quiet=quiet)
-        frame_every, checkpoint_every = scene.output.frame_every, scene.output.checkpoint_every
-        last = {"row_step": -10**18, "rows": 0}
-
-        def record(st: State, res: float, energy: float, x: np.ndarray, force: bool = False):
-            if not force and st.step - last["row_step"] < frame_every:
-                return None
-            ext = measures.smooth_extents_um(x)
-            row = [st.step, st.time_s if self.solver.physical_time else float("nan"), ext["major_axis_um"],
-                   ext["minor_axis_um"], ext["z_extent_um"], measures.volume_um3(x, model.faces_np), res, 0,
-                   stepper.pressure_Pa(st), energy]
-            for k, val in zip(HISTORY_COLUMNS, row):
-                history[k].append(np.nan if val is None else val)
-            last["row_step"] = st.step
-            last["rows"] += 1
-            if out is not None and last["rows"] % checkpoint_every == 0:
-                self._write_history(out, history)
-            return ext
-
-        def on_check(st, res, energy, x):
-            ext = record(st, res, energy, x)
-            progress.update(st.step, res, None if ext is None else ext["major_axis_um"])
-
-        x0 = state.vertices_um()
-        stepper.assemble(state)
-        record(state, stepper.residual(state), stepper.elastic_energy(state), x0, force=True)
+        rec = Recorder(scene, model.faces_np, out, self.solver.physical_time, quiet, __version__)
+        self._rec = rec
         try:
-            info = stepper.relax(state, scene.solver.max_steps, scene.solver.force_tolerance,
-                                 scene.solver.shape_tolerance, on_check=on_check)
+            if self.mode == "analytic":
+                info = self._run_analytic()
+            elif self.mode == "iterative":
+                info = self._run_iterative()
+            else:
+                if self.mode in ("static", "dynamic"):
+                    self.optics.retrace(model.rest_vertices_um)
+                info = self._relax(dynamic=self.mode == "dynamic")
         except InstabilityError:
-            progress.close()
-            if out is not None:
-                self._write_history(out, history)
+            rec.progress.close()
+            rec.checkpoint()
             raise
-        x = state.vertices_um()
-        energy = stepper.elastic_energy(state)
-        if last["row_step"] != state.step:
-            final_ext = record(state, info.residual, energy, x, force=True)
-        else:
-            final_ext = measures.smooth_extents_um(x)
-        progress.close(None if quiet else f"{'converged' if info.converged else 'stopped'} after {info.steps} "
-                                          f"steps, residual {info.residual:.3e}")
-        wall = time.perf_counter() - t0
-        summary = self._summary(rest, final_ext, x, info, wall, energy)
-        hist = {k: np.asarray(v, dtype=float) for k, v in history.items()}
+        x = self.state.vertices_um()
+        energy = self.stepper.elastic_energy(self.state)
+        final_ext = self._record(x, info.residual, energy, force=True) or measures.smooth_extents_um(x)
+        rec.progress.close(None if quiet else f"{'converged' if info.converged else 'stopped'} after "
+                                              f"{self.state.step} steps, {self.retraces} retraces, "
+                                              f"residual {info.residual:.3e}")
+        summary = self._summary(rest, final_ext, x, info, time.perf_counter() - t0, energy)
+        rec.checkpoint()
+        hist = rec.arrays()
         if out is not None:
-            self._write_history(out, history)
             atomic_write_json(out / "summary.json", summary)
             if scene.output.plots:
                 self._write_plot(out / "history.png", hist)
         return RunResult(summary=summary, history=hist)
+
+    # ---- the modes
+    def _record(self, x, residual, energy, force=False):
+        traction = self.optics.last.vertex_traction_Pa if self.optics is not None and self.optics.last else None
+        return self._rec.row(self.state, x, residual, energy, self.retraces, self.stepper.pressure_Pa(self.state),
+                             traction, force=force)
+
+    def _relax(self, dynamic: bool = False, max_steps: int | None = None) -> RelaxInfo:
+        """Relax from the current state; ``dynamic``: retrace every ``retrace_every`` steps (or when a
+        vertex moved ``retrace_displacement_fraction`` of an edge), and before settling whenever the
+        shape moved since the last trace."""
+        sv, stepper, state = self.scene.solver, self.stepper, self.state
+        stepper.assemble(state)
+        self._record(state.vertices_um(), stepper.residual(state), stepper.elastic_energy(state), force=True)
+        retrace = None
+        if dynamic:
+            last = {"x": self.state.vertices_um(), "step": self.state.step}
+            edge, size = self.model.mean_edge_um, float(np.ptp(self.model.rest_vertices_um, axis=0).max())
+
+            def retrace(st, x, settled):
+                moved = float(np.max(np.linalg.norm(x - last["x"], axis=1)))
+                if settled:
+                    due = moved > sv.shape_tolerance * size
+                elif sv.retrace_displacement_fraction > 0:
+                    due = moved > sv.retrace_displacement_fraction * edge
+                else:
+                    due = st.step - last["step"] >= sv.retrace_every
+                if due:
+                    self.optics.retrace(x)
+                    last["x"], last["step"] = x, st.step
+                return due
+
+        def on_check(st, res, energy, x):
+            self._record(x, res, energy)
+
+        budget = sv.max_steps - state.step if max_steps is None else min(max_steps, sv.max_steps - state.step)
+        return stepper.relax(state, budget, sv.force_tolerance, sv.shape_tolerance, on_check=on_check,
+                             retrace=retrace)
+
+    def _run_iterative(self) -> RelaxInfo:
+        """The paper's loop: trace on a shape, relax to equilibrium under that (dead) load, take the
+        next shape to trace on as x + ω (x_eq − x) (each relaxation gets at most
+        ``solver.max_steps / ITERATION_SHARE`` steps) — ω = ``solver.relaxation``, or Aitken's
+        (Irons–Tuck) dynamic ω — until the extents of the equilibrium and of the traced shape agree
+        within ``solver.shape_tolerance`` (major axis and z extent)."""
+        sv = self.scene.solver
+        x_trace = self.model.rest_vertices_um.copy()
+        aitken = sv.relaxation == "aitken"
+        omega = 1.0 if aitken else float(sv.relaxation)
+        r_prev = None
+        info = RelaxInfo(False, 0, float("inf"), float("inf"), 0.0)
+        for k in range(MAX_ITERATIONS):
+            self.optics.retrace(x_trace)
+            # an equilibrium that is slow to come (a large dead load) gets a share of the budget
+            # before the retrace moves the load on; the loop ends only on a settled equilibrium
+            info = self._relax(max_steps=max(sv.max_steps // ITERATION_SHARE, 1))
+            self.iterations = k + 1
+            x_eq = self.state.vertices_um()
+            a, b = measures.smooth_extents_um(x_eq), measures.smooth_extents_um(x_trace)
+            self.iteration_extents.append({k: a[k] for k in ("major_axis_um", "minor_axis_um", "z_extent_um")})
+            change = max(abs(a[key] / b[key] - 1.0) for key in ("major_axis_um", "z_extent_um"))
+            if (change < sv.shape_tolerance and info.converged) or self.state.step >= sv.max_steps:
+                return RelaxInfo(info.converged and change < sv.shape_tolerance, info.steps, info.residual, change,
+                                 info.wall_time_s)
+            r = x_eq - x_trace
+            if aitken and r_prev is not None:
+                dr = r - r_prev
+                omega = float(np.clip(-omega * np.vdot(r_prev, dr) / max(np.vdot(dr, dr), 1e-300), 0.05, 2.0))
+            x_trace = x_trace + omega * r
+            r_prev = r
+        return RelaxInfo(False, info.steps, info.residual, change, info.wall_time_s)
+
+    def _run_analytic(self) -> RelaxInfo:
+        """Membrane theory of the sphere (PHYSICS.md §5) under the optical forces of the rest mesh
+        and the prescribed loads there."""
+        t0 = time.perf_counter()
+        m, cell, mem = self.model, self.scene.cell, self.scene.membrane
+        rest = m.rest_vertices_um
+        probe = State(m)
+        probe.f.zero_()
+        for t in self.terms:
+            if isinstance(t, (TractionLoadTerm, PointLoadTerm)):
+                t.apply(probe)
+        forces = self.optics.retrace(rest).vertex_force_pN + probe.forces_pN()
+        self.analytic = sphere_response(rest, forces, cell.radius_um, mem.Eh_uN_per_m, mem.poisson_ratio,
+                                        mem.bending_modulus_pN_um, self.scene.volume.mode == "conserved",
+                                        degree=ANALYTIC_DEGREE)
+        self._record(rest, float("nan"), 0.0, force=True)
+        self.state.set_positions(self.analytic.vertices_um)
+        self.state.step = 1
+        return RelaxInfo(self.analytic.degree_converged is not None, 0, float("nan"), 0.0, time.perf_counter() - t0)
 
     # ---- outputs
     def _summary(self, rest: dict, ext: dict, x: np.ndarray, info: RelaxInfo, wall: float, energy: float) -> dict:
@@ -290,6 +394,7 @@ class Simulation:
         vol = measures.volume_um3(x, model.faces_np)
         area = measures.area_um2(x, model.faces_np)
         d0 = rest["major_axis_um"]
+        optical = self.optics.last if self.optics is not None else None
         terms = [t.name for t in self.all_terms] + [c.name for c in self.constraints]
         return {
             "major_axis_um": ext["major_axis_um"], "minor_axis_um": ext["minor_axis_um"],
@@ -301,22 +406,24 @@ class Simulation:
             "volume_um3": vol, "volume_change_rel": vol / model.volume0_um3 - 1.0,
             "area_change_rel": area / model.area0_um2 - 1.0,
             "pressure_Pa": self.stepper.pressure_Pa(self.state),
-            "net_optical_force_pN": [0.0, 0.0, 0.0], "untraced_power_fraction": 0.0,
-            "mode": scene.solver.mode, "converged": bool(info.converged), "steps": int(self.state.step),
-            "retraces": 0, "residual": info.residual, "shape_change": info.shape_change,
+            "net_optical_force_pN": optical.net_force_pN if optical else [0.0, 0.0, 0.0],
+            "net_optical_torque_pN_um": optical.net_torque_pN_um if optical else [0.0, 0.0, 0.0],
+            "untraced_power_fraction": optical.untraced_power_fraction if optical else 0.0,
+            "peak_traction_Pa": float(optical.vertex_traction_Pa.max()) if optical else 0.0,
+            "mode": self.mode, "converged": bool(info.converged), "steps": int(self.state.step),
+            "retraces": self.retraces, "iterations": self.iterations if self.mode == "iterative" else None,
+            "residual": info.residual, "shape_change": info.shape_change,
+            "optics_wall_time_s": self.optics.trace_time_s if self.optics else 0.0,
+            "analytic_degree": self.analytic.degree_max if self.analytic else None,
+            "analytic_degree_converged": self.analytic.degree_converged if self.analytic else None,
             "sim_time_s": self.state.time_s if self.solver.physical_time else None,
             "wall_time_s": wall, "mesh_vertices": model.n_vertices, "mesh_faces": model.n_faces,
-            "rays_per_beam": 0, "integrator": self.solver.name, "dt_s": self.solver.dt0_s,
+            "rays_per_beam": max((b.rays for b in scene.beams), default=0), "integrator": self.solver.name, "dt_s": self.solver.dt0_s,
             "dt_limit_s": self.solver.limit_s, "elastic_energy_pN_um": energy, "fit_rms_um": ext["fit_rms_um"],
             "precision": model.precision, "terms": terms,
             "term_details": [t.describe() for t in self.all_terms] + [c.describe() for c in self.constraints],
             "warp_rbc_version": __version__, "scene": scene.to_dict(),
         }
-
-    @staticmethod
-    def _write_history(out: Path, history: dict) -> None:
-        rows = zip(*[history[k] for k in HISTORY_COLUMNS])
-        atomic_write_csv(out / "history.csv", HISTORY_COLUMNS, rows)
 
     @staticmethod
     def _write_plot(path: Path, hist: dict) -> None:

@@ -1,0 +1,75 @@
+"""Sweeps: one run per value of a scene key (and per solver mode), collected into ``sweep.csv``
+and a Fig. 7-style plot of the major axis against the swept value."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from .io import atomic_write_csv
+from .scene import load_scene
+
+PAPER_SEPARATIONS_UM = (0.0, 1.27, 2.54, 3.80, 5.07, 6.34)
+
+
+@dataclass(frozen=True)
+class SweepTask:
+    """One independent run: the scene file, the overrides that define it, where it writes."""
+
+    scene_path: str
+    overrides: dict[str, Any]
+    out_dir: str
+    device: str = "cpu"
+
+
+def run_task(task: SweepTask) -> dict[str, Any]:
+    """Run one point of a sweep (importable, picklable: executors call it in other processes)."""
+    from .simulation import Simulation
+
+    path = Path(task.scene_path)
+    scene = load_scene(path, task.overrides)
+    return Simulation(scene, device=task.device, base_dir=path.parent).run(out_dir=Path(task.out_dir), quiet=True).summary
+
+
+def plan(scene_path, param: str, values, modes, out_dir, base_overrides=None, device="cpu") -> list[SweepTask]:
+    """The tasks of a sweep; every scene is validated here, before any run starts."""
+    tasks = []
+    for mode in modes:
+        for value in values:
+            overrides = dict(base_overrides or {})
+            overrides[param] = value
+            if mode is not None:
+                overrides["solver.mode"] = mode
+            load_scene(scene_path, overrides)  # refuse a bad value before anything runs
+            sub = Path(out_dir) / (mode or "run") / f"{param}={value}"
+            tasks.append(SweepTask(str(scene_path), overrides, str(sub), device))
+    return tasks
+
+
+SCALAR_KEYS = ("major_axis_um", "minor_axis_um", "z_extent_um", "initial_diameter_um", "deformation_percent",
+               "volume_um3", "volume_change_rel", "area_change_rel", "untraced_power_fraction", "converged",
+               "steps", "retraces", "sim_time_s", "wall_time_s", "mesh_vertices", "rays_per_beam")
+
+
+def run_sweep(tasks: list[SweepTask], param: str, out_dir, runner: Callable = None, title: str = "") -> list[dict]:
+    """Run the tasks (``runner`` maps run_task over them; default: one after another) and write
+    ``sweep.csv`` (one row per run, the summary's scalar keys) and ``sweep.png``."""
+    runner = runner or (lambda fn, items: [fn(t) for t in items])
+    summaries = runner(run_task, tasks)
+    rows, header = [], ["mode", param, *SCALAR_KEYS]
+    for task, summary in zip(tasks, summaries):
+        rows.append([summary.get("mode"), task.overrides[param], *[summary.get(k) for k in SCALAR_KEYS]])
+    out = Path(out_dir)
+    atomic_write_csv(out / "sweep.csv", header, rows)
+    from .figures import sweep_figure
+
+    curves: dict[str, tuple[list, list]] = {}
+    for row in rows:
+        xs, ys = curves.setdefault(row[0], ([], []))
+        xs.append(float(row[1]))
+        ys.append(np.nan if row[2] is None else float(row[2]))
+    sweep_figure(curves, param, out / "sweep.png", title=title)
+    return summaries
