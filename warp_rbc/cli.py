@@ -104,13 +104,62 @@ def cmd_sweep(args) -> int:
     modes = [m.strip() for m in args.modes.split(",")] if args.modes else [scene.solver.mode]
     out = _out_dir(args, path)
     tasks = plan(path, args.param, values, modes, out, overrides, device=args.device)
-    summaries = run_sweep(tasks, args.param, out, title=scene.title)
+    from .executors import make_runner
+
+    with make_runner(args.executor) as runner:
+        summaries = run_sweep(tasks, args.param, out, runner=runner, title=scene.title)
     if not args.quiet:
         for task, s in zip(tasks, summaries):
             print(f"{s['mode']:>9} {args.param} = {task.overrides[args.param]!s:>6}: major axis "
                   f"{s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), {s['wall_time_s']:.2f} s")
         print(f"wrote {out}/sweep.csv and sweep.png")
     return 0
+
+
+def _parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        lo, sep2, hi = value.partition(":")
+        try:
+            if not sep or not sep2 or not key.strip():
+                raise ValueError
+            out[key.strip()] = (float(lo), float(hi))
+        except ValueError:
+            raise SceneError("--bounds", item, "expected table.key=LOW:HIGH", "e.g. cell.radius_um=2.5:5") from None
+    return out
+
+
+def cmd_fit(args) -> int:
+    """Weighted least squares of scene parameters to a measured major-axis curve: fit.json, fit.png."""
+    from .executors import make_runner
+    from .fit import fit, load_data
+
+    path = Path(args.scene)
+    overrides = _parse_sets(args.set)
+    load_scene(path, overrides)
+    data = load_data(args.data)
+    params = [p.strip() for p in args.params.split(",") if p.strip()]
+    out = _out_dir(args, path)
+    with make_runner(args.executor) as runner:
+        report = fit(path, data, params, overrides=overrides, mode=args.mode, runner=runner, device=args.device,
+                     bounds=_parse_bounds(args.bounds), diff_step=args.diff_step, max_nfev=args.max_nfev,
+                     out_dir=out)
+    if not args.quiet:
+        for key in params:
+            print(f"{key} = {report['best'][key]:.6g} ± {report['standard_error'][key]:.3g} "
+                  f"(start {report['start'][key]:.6g})")
+        red = report["reduced_chi2"]
+        print(f"reduced chi2 = {red:.4g}" if red is not None else "reduced chi2 undefined (no degrees of freedom)")
+        if len(params) > 1:
+            print("correlation:", "; ".join(f"{params[i]}~{params[j]} {report['correlation'][i][j]:+.3f}"
+                                            for i in range(len(params)) for j in range(i + 1, len(params))))
+        print(f"{report['forward_runs']} forward runs ({report['mode']}), {report['wall_time_s']:.1f} s; "
+              f"{report['message']}; wrote {out}/fit.json and fit.png")
+    return 0
+
+
+EXECUTOR_HELP = "where the independent runs go: local[:N] (N processes; local:1 in-process) or dask:ADDRESS"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -133,10 +182,24 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--param", default="trap.separation_um", help="the scene key to sweep (dotted)")
     sweep.add_argument("--values", help="comma-separated values (default: the paper's separations)")
     sweep.add_argument("--modes", help="comma-separated solver modes to run at each value (default: the scene's)")
+    sweep.add_argument("--executor", default="local:1", help=EXECUTOR_HELP + " (default local:1)")
+    fitp = sub.add_parser("fit", help="fit scene parameters to a measured major-axis curve; fit.json and a plot")
+    common(fitp)
+    fitp.add_argument("--data", required=True, help="CSV: separation_um, major_axis_um[, std_um]; # comments")
+    fitp.add_argument("--params", default="membrane.Eh_uN_per_m,cell.radius_um",
+                      help="comma-separated scene keys to fit (start: the scene's values after --set)")
+    fitp.add_argument("--mode", choices=["iterative", "dynamic", "static", "analytic"],
+                      help="solver mode of the forward runs (default: the scene's)")
+    fitp.add_argument("--bounds", action="append", default=[], metavar="TABLE.KEY=LOW:HIGH",
+                      help="bounds of a parameter (default: a decade either side of the start); repeatable")
+    fitp.add_argument("--diff-step", type=float, default=1e-2,
+                      help="finite-difference step relative to the start values (default 1e-2)")
+    fitp.add_argument("--max-nfev", type=int, default=None, help="limit on least-squares evaluations")
+    fitp.add_argument("--executor", default="local", help=EXECUTOR_HELP + " (default local: all cores)")
     return parser
 
 
-COMMANDS = {"run": cmd_run, "forces": cmd_forces, "sweep": cmd_sweep}
+COMMANDS = {"run": cmd_run, "forces": cmd_forces, "sweep": cmd_sweep, "fit": cmd_fit}
 
 
 def main(argv: list[str] | None = None) -> int:

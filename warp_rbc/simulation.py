@@ -209,9 +209,13 @@ class Simulation:
         if self.optics is not None and self.mode != "analytic":
             self.extra_terms.append(self.optics)
         self.constraints = build_constraint_list(self.model)
-        self.stiffness: StiffnessEstimate = estimate_stiffness(self.model, self.terms)
-        self.solver = make_solver(self.model, scene.solver.integrator, scene.solver.dt_s, self.stiffness,
-                                  source=scene.source)
+        # membrane theory integrates nothing: no stiffness estimate, no solver
+        self.stiffness: StiffnessEstimate | None = None
+        self.solver: Solver | None = None
+        if self.mode != "analytic":
+            self.stiffness = estimate_stiffness(self.model, self.terms)
+            self.solver = make_solver(self.model, scene.solver.integrator, scene.solver.dt_s, self.stiffness,
+                                      source=scene.source)
         self.state = State(self.model)
         self.check_every = min(CHECK_EVERY, scene.solver.retrace_every) if self.mode == "dynamic" else CHECK_EVERY
         self.analytic: AnalyticResponse | None = None
@@ -250,6 +254,10 @@ class Simulation:
         return self._stepper
 
     @property
+    def physical_time(self) -> bool:
+        return self.solver is not None and self.solver.physical_time
+
+    @property
     def retraces(self) -> int:
         return self.optics.retraces if self.optics is not None else 0
 
@@ -265,7 +273,7 @@ class Simulation:
             write_resolved_scene(out, scene)
         t0 = time.perf_counter()
         rest = measures.smooth_extents_um(model.rest_vertices_um)
-        rec = Recorder(scene, model.faces_np, out, self.solver.physical_time, quiet, __version__)
+        rec = Recorder(scene, model.faces_np, out, self.physical_time, quiet, __version__)
         self._rec = rec
         try:
             if self.mode == "analytic":
@@ -395,6 +403,7 @@ class Simulation:
         area = measures.area_um2(x, model.faces_np)
         d0 = rest["major_axis_um"]
         optical = self.optics.last if self.optics is not None else None
+        solver = self.solver
         terms = [t.name for t in self.all_terms] + [c.name for c in self.constraints]
         return {
             "major_axis_um": ext["major_axis_um"], "minor_axis_um": ext["minor_axis_um"],
@@ -416,10 +425,10 @@ class Simulation:
             "optics_wall_time_s": self.optics.trace_time_s if self.optics else 0.0,
             "analytic_degree": self.analytic.degree_max if self.analytic else None,
             "analytic_degree_converged": self.analytic.degree_converged if self.analytic else None,
-            "sim_time_s": self.state.time_s if self.solver.physical_time else None,
+            "sim_time_s": self.state.time_s if self.physical_time else None,
             "wall_time_s": wall, "mesh_vertices": model.n_vertices, "mesh_faces": model.n_faces,
-            "rays_per_beam": max((b.rays for b in scene.beams), default=0), "integrator": self.solver.name, "dt_s": self.solver.dt0_s,
-            "dt_limit_s": self.solver.limit_s, "elastic_energy_pN_um": energy, "fit_rms_um": ext["fit_rms_um"],
+            "rays_per_beam": max((b.rays for b in scene.beams), default=0), "integrator": solver.name if solver else None,
+            "dt_s": solver.dt0_s if solver else None, "dt_limit_s": solver.limit_s if solver else None, "elastic_energy_pN_um": energy, "fit_rms_um": ext["fit_rms_um"],
             "precision": model.precision, "terms": terms,
             "term_details": [t.describe() for t in self.all_terms] + [c.describe() for c in self.constraints],
             "warp_rbc_version": __version__, "scene": scene.to_dict(),

@@ -1,0 +1,409 @@
+"""Fitting scene parameters (Eh, ρ, …) to a measured curve of major axis against beam separation,
+as the paper fits Eh and ρ to its Fig. 7 data (PHYSICS.md §2).
+
+Data: a CSV with columns ``separation_um, major_axis_um[, std_um]`` (µm; lines starting with ``#``
+are comments). Model: one simulation per distinct separation (``trap.separation_um``), the scene's
+mode or the one asked for. Fit: weighted least squares (``scipy.optimize.least_squares``, trust
+region reflective, bounds) on residuals (model − data)/σ; with a ``std_um`` column the errors are
+taken as absolute, without one σ = 1 and the covariance is scaled by the reduced χ². Standard
+errors and correlations come from the Jacobian at the optimum, cov = (JᵀJ)⁻¹.
+
+Speed: the separations of one forward pass are independent runs that a runner (executors.py) maps
+over processes or a Dask cluster; in the modes that relax a mesh (static, iterative, dynamic) each
+run starts from the nearest equilibrium already found at its separation (positions scaled by the
+ratio of the radii when ρ changed)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .errors import SceneError
+from .scene import load_scene
+
+DEFAULT_PARAMS = ("membrane.Eh_uN_per_m", "cell.radius_um")
+SEPARATION_KEY = "trap.separation_um"
+REQUIRED_COLUMNS = ("separation_um", "major_axis_um")
+OPTIONAL_COLUMNS = ("std_um",)
+MODES = ("analytic", "static", "iterative", "dynamic")
+# finite-difference step relative to the start values (the parameters are fitted as x / x_start):
+# well above the jitter of the model in ρ (ray hits move across mesh edges as the mesh rescales:
+# ~1e-4 µm), small against the curvature
+DEFAULT_DIFF_STEP = 1e-2
+# relative tolerance on the parameters: far below any standard error a curve of a few points gives
+DEFAULT_XTOL = 1e-5
+# outputs the per-point runs of a fit need not write
+QUIET_OUTPUT = {"output.usd": False, "output.plots": False}
+
+
+# ---------------------------------------------------------------------------- data
+@dataclass(frozen=True)
+class FitData:
+    """A measured curve: separations D (µm), major axes (µm), their standard deviations (µm) or None."""
+
+    separation_um: np.ndarray
+    major_axis_um: np.ndarray
+    std_um: np.ndarray | None
+    source: str = "<data>"
+    comments: tuple[str, ...] = ()
+
+    @property
+    def n_points(self) -> int:
+        return int(self.separation_um.size)
+
+
+def load_data(path: str | Path) -> FitData:
+    """Read and validate a data file; SceneError naming the file, row (and line) and column."""
+    path = Path(path)
+    src = str(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise SceneError(src, "", f"cannot read the data file ({exc.strerror or exc})") from None
+    except UnicodeDecodeError:
+        raise SceneError(src, "", "not a UTF-8 text file", "a CSV file") from None
+    comments, lines = [], []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if stripped.startswith("#"):
+            comments.append(stripped.lstrip("#").strip())
+        elif stripped:
+            lines.append((lineno, line))
+    if not lines:
+        raise SceneError(src, "", "no header line and no data", f"a header with columns {', '.join(REQUIRED_COLUMNS)}"
+                                                               f"[, {OPTIONAL_COLUMNS[0]}]")
+    header_line, header_text = lines[0]
+    header = [h.strip() for h in next(csv.reader([header_text]))]
+    allowed = f"{', '.join(REQUIRED_COLUMNS + OPTIONAL_COLUMNS)} (std_um optional)"
+    for name in header:
+        if header.count(name) > 1:
+            raise SceneError(src, f"line {header_line}, column {name}", "duplicate column", allowed)
+        if name not in REQUIRED_COLUMNS + OPTIONAL_COLUMNS:
+            raise SceneError(src, f"line {header_line}, column {name!r}", "unknown column", allowed)
+    for name in REQUIRED_COLUMNS:
+        if name not in header:
+            raise SceneError(src, f"line {header_line}, column {name}", "missing column", allowed)
+    columns: dict[str, list[float]] = {name: [] for name in header}
+    for row, (lineno, line) in enumerate(lines[1:], start=1):
+        cells = [c.strip() for c in next(csv.reader([line]))]
+        where = f"row {row} (line {lineno})"
+        if len(cells) != len(header):
+            raise SceneError(src, where, f"{len(cells)} cells, the header has {len(header)}", ", ".join(header))
+        for name, cell in zip(header, cells):
+            key = f"{where}, column {name}"
+            try:
+                value = float(cell)
+            except ValueError:
+                raise SceneError(src, key, f"not a number: {cell!r}", "a finite number in µm") from None
+            if not math.isfinite(value):
+                raise SceneError(src, key, f"not finite: {cell!r}", "a finite number in µm")
+            if name == "separation_um" and value < 0:
+                raise SceneError(src, key, f"negative length {value:g} µm", "separation_um >= 0")
+            if name in ("major_axis_um", "std_um") and value <= 0:
+                what = "negative length" if value < 0 else "zero"
+                raise SceneError(src, key, f"{what} {value:g} µm", f"{name} > 0")
+            columns[name].append(value)
+    if not columns["separation_um"]:
+        raise SceneError(src, f"line {header_line}", "a header but no data rows", "one row per separation")
+    std = np.asarray(columns["std_um"], dtype=float) if "std_um" in columns else None
+    return FitData(np.asarray(columns["separation_um"], dtype=float), np.asarray(columns["major_axis_um"], dtype=float),
+                   std, src, tuple(comments))
+
+
+def write_data(path: str | Path, separation_um, major_axis_um, std_um=None, comments: Sequence[str] = ()) -> Path:
+    """Write a data file in the format ``load_data`` reads (atomically; ``comments`` as ``#`` lines)."""
+    from .io import atomic_write_text
+
+    lines = [f"# {c}" if c else "#" for c in comments]
+    lines.append("separation_um,major_axis_um" + (",std_um" if std_um is not None else ""))
+    for i, (d, a) in enumerate(zip(separation_um, major_axis_um)):
+        lines.append(f"{float(d):.4f},{float(a):.6f}" + (f",{float(std_um[i]):.4f}" if std_um is not None else ""))
+    return atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+# ---------------------------------------------------------------------------- forward model
+@dataclass(frozen=True)
+class ForwardTask:
+    """One forward run: the scene, its overrides (parameters, separation, mode), the device, and
+    optionally the vertex positions (µm) to start the relaxation from (a warm start)."""
+
+    scene_path: str
+    overrides: dict[str, Any]
+    device: str = "cpu"
+    initial_positions_um: np.ndarray | None = None
+
+
+def run_forward(task: ForwardTask) -> dict[str, Any]:
+    """Run one point of a forward pass (importable, picklable: executors call it in other processes);
+    returns the summary's scalars that a fit needs and the final vertex positions (µm)."""
+    from .simulation import Simulation
+
+    path = Path(task.scene_path)
+    scene = load_scene(path, task.overrides)
+    sim = Simulation(scene, device=task.device, base_dir=path.parent)
+    warm = False
+    if task.initial_positions_um is not None and sim.mode in ("static", "iterative", "dynamic"):
+        x0 = np.asarray(task.initial_positions_um, dtype=float)
+        if x0.shape == (sim.model.n_vertices, 3):
+            sim.state.set_positions(x0)
+            warm = True
+    s = sim.run(out_dir=None, quiet=True).summary
+    return {"major_axis_um": s["major_axis_um"], "initial_diameter_um": s["initial_diameter_um"],
+            "converged": s["converged"], "steps": s["steps"], "retraces": s["retraces"],
+            "wall_time_s": s["wall_time_s"], "mode": s["mode"], "warm_start": warm,
+            "vertices_um": sim.state.vertices_um() if sim.mode != "analytic" else None}
+
+
+@dataclass
+class _WarmEntry:
+    values: np.ndarray
+    radius_um: float
+    vertices_um: np.ndarray
+
+
+@dataclass
+class ForwardModel:
+    """Major axis (µm) at the given separations as a function of the fitted parameters: one
+    runner call (one forward pass) per evaluation, warm starts kept per separation."""
+
+    scene_path: str
+    params: tuple[str, ...]
+    separations_um: np.ndarray
+    base_overrides: dict[str, Any]
+    runner: Callable
+    device: str = "cpu"
+    warm_start: bool = True
+    n_runs: int = 0
+    n_passes: int = 0
+    n_warm: int = 0
+    run_wall_time_s: float = 0.0
+    unconverged: int = 0
+    _warm: dict = field(default_factory=dict)
+    _memo: dict = field(default_factory=dict)
+
+    def overrides(self, values: Sequence[float], separation_um: float, mode: str | None = None) -> dict[str, Any]:
+        o = dict(self.base_overrides)
+        o.update(QUIET_OUTPUT)
+        o.update({k: float(v) for k, v in zip(self.params, values)})
+        o[SEPARATION_KEY] = float(separation_um)
+        if mode is not None:
+            o["solver.mode"] = mode
+        return o
+
+    def _radius(self, values) -> float:
+        if "cell.radius_um" in self.params:
+            return float(values[self.params.index("cell.radius_um")])
+        return float(self.base_overrides.get("cell.radius_um", 0.0) or 0.0)
+
+    def _nearest(self, d: float, values: np.ndarray) -> np.ndarray | None:
+        entries = self._warm.get(d)
+        if not self.warm_start or not entries:
+            return None
+        scale = np.maximum(np.abs(values), 1e-300)
+        best = min(entries, key=lambda e: float(np.sum(((e.values - values) / scale) ** 2)))
+        r_new = self._radius(values)
+        ratio = r_new / best.radius_um if best.radius_um > 0 and r_new > 0 else 1.0
+        return best.vertices_um * ratio  # the cell centre is at the origin: scaling keeps it there
+
+    def __call__(self, values: Sequence[float], mode: str | None = None) -> np.ndarray:
+        values = np.asarray(values, dtype=float)
+        memo_key = (tuple(values.tolist()), mode)
+        if memo_key in self._memo:  # least_squares has evaluated its optimum already
+            return self._memo[memo_key].copy()
+        tasks = [ForwardTask(self.scene_path, self.overrides(values, d, mode), self.device,
+                             None if mode is not None else self._nearest(float(d), values))
+                 for d in self.separations_um]
+        results = self.runner(run_forward, tasks)
+        self.n_runs += len(tasks)
+        self.n_passes += 1
+        out = np.empty(len(tasks))
+        for i, (d, r) in enumerate(zip(self.separations_um, results)):
+            out[i] = r["major_axis_um"]
+            self.run_wall_time_s += r["wall_time_s"]
+            self.n_warm += bool(r["warm_start"])
+            self.unconverged += not r["converged"]
+            if mode is None and self.warm_start and r["vertices_um"] is not None:
+                entries = self._warm.setdefault(float(d), [])
+                entries.append(_WarmEntry(values.copy(), self._radius(values), r["vertices_um"]))
+                del entries[:-8]  # the most recent few are the near ones
+        self._memo[memo_key] = out.copy()
+        return out
+
+
+# ---------------------------------------------------------------------------- the fit
+def scene_value(scene, dotted: str, source: str):
+    """The resolved value of a dotted scene key (``table.key``, ``beams.0.key``)."""
+    node: Any = scene.to_dict()
+    for part in dotted.split("."):
+        if isinstance(node, list) and part.isdigit() and int(part) < len(node):
+            node = node[int(part)]
+        elif isinstance(node, dict) and part in node:
+            node = node[part]
+        else:
+            raise SceneError(source, dotted, "no such scene key (or it has no value to start from)",
+                             "a numeric scene key, e.g. membrane.Eh_uN_per_m, cell.radius_um")
+    return node
+
+
+def _check_params(params: Sequence[str], scene, source: str) -> np.ndarray:
+    if not params:
+        raise SceneError(source, "--params", "no parameters to fit", "comma-separated scene keys")
+    if len(set(params)) != len(params):
+        raise SceneError(source, "--params", "a parameter is named twice", "distinct scene keys")
+    start = []
+    for key in params:
+        if key == SEPARATION_KEY:
+            raise SceneError(source, key, "the separation is the data's independent variable", "another scene key")
+        value = scene_value(scene, key, source)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(source, key, f"not a number ({value!r}) and cannot be fitted", "a numeric scene key")
+        if value == 0:
+            raise SceneError(source, key, "starts at 0: the fit works relative to the start value", "a non-zero start")
+        start.append(float(value))
+    return np.asarray(start)
+
+
+def _bounds(params, start, bounds: dict | None, source: str):
+    lo, hi = [], []
+    for key, x0 in zip(params, start):
+        if bounds and key in bounds:
+            a, b = (float(v) for v in bounds[key])
+        elif x0 > 0:  # a positive physical quantity: a decade either way
+            a, b = x0 / 10.0, x0 * 10.0
+        else:
+            a, b = -np.inf, np.inf
+        if not a < b or not (a <= x0 <= b):
+            raise SceneError(source, key, f"bounds [{a:g}, {b:g}] do not contain the start {x0:g}",
+                             "lower < upper around the start value")
+        lo.append(a)
+        hi.append(b)
+    return np.asarray(lo), np.asarray(hi)
+
+
+def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_PARAMS,
+        overrides: dict[str, Any] | None = None, mode: str | None = None, runner: Callable | None = None,
+        device: str = "cpu", bounds: dict[str, tuple[float, float]] | None = None,
+        diff_step: float = DEFAULT_DIFF_STEP, xtol: float = DEFAULT_XTOL, max_nfev: int | None = None,
+        warm_start: bool = True, x_scale="jac",
+        compare_analytic: bool = True, out_dir: str | Path | None = None, title: str | None = None) -> dict[str, Any]:
+    """Fit ``params`` (dotted scene keys; start = the scene's values after ``overrides``) to ``data``.
+
+    Returns the report written as ``fit.json`` (and ``fit.png``) into ``out_dir`` when given:
+    best values, standard errors, correlation, χ², reduced χ², forward runs, wall time, the model
+    curve at the optimum and the analytic-mode (static theory) curve at the same parameters."""
+    from . import __version__
+    from scipy.optimize import least_squares
+
+    t0 = time.perf_counter()
+    scene_path = Path(scene_path)
+    source = str(scene_path)
+    params = tuple(p.strip() for p in params)
+    base = dict(overrides or {})
+    if mode is not None:
+        if mode not in MODES:
+            raise SceneError(source, "--mode", f"unknown mode {mode!r}", ", ".join(MODES))
+        base["solver.mode"] = mode
+    scene = load_scene(scene_path, base)
+    start = _check_params(params, scene, source)
+    if data.n_points < len(params):
+        raise SceneError(data.source, "", f"{data.n_points} data points for {len(params)} parameters",
+                         "at least as many points as fitted parameters")
+    lo, hi = _bounds(params, start, bounds, source)
+    for d in np.unique(data.separation_um):  # refuse a bad separation or value before anything runs
+        load_scene(scene_path, {**base, SEPARATION_KEY: float(d), **dict(zip(params, map(float, lo)))})
+        load_scene(scene_path, {**base, SEPARATION_KEY: float(d), **dict(zip(params, map(float, hi)))})
+    if not diff_step > 0:
+        raise SceneError(source, "--diff-step", f"{diff_step!r}", "a positive relative step, e.g. 1e-3")
+    run = runner or (lambda fn, items: [fn(t) for t in items])
+    separations, index = np.unique(data.separation_um, return_inverse=True)
+    model = ForwardModel(str(scene_path), params, separations, base, run, device, warm_start)
+    sigma = data.std_um if data.std_um is not None else np.ones(data.n_points)
+    y = data.major_axis_um
+
+    def residuals(u):
+        return (model(u * start)[index] - y) / sigma
+
+    res = least_squares(residuals, np.ones(len(params)), bounds=(lo / start, hi / start), method="trf",
+                        diff_step=diff_step, x_scale=x_scale, xtol=xtol, ftol=xtol**2,
+                        gtol=1e-10, max_nfev=max_nfev)
+    best = res.x * start
+    n, p = data.n_points, len(params)
+    chi2 = float(np.sum(res.fun**2))
+    dof = n - p
+    red = chi2 / dof if dof > 0 else None
+    jac = np.asarray(res.jac, dtype=float)
+    cov_u = np.linalg.pinv(jac.T @ jac)
+    if data.std_um is None:
+        cov_u = cov_u * (red if red is not None else np.nan)
+    cov = cov_u * np.outer(start, start)
+    se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se, se)
+    fitted_curve = model(best)  # the model at the optimum (memoised: least_squares evaluated it)
+    analytic_curve = None
+    if compare_analytic:
+        mode_now = scene.solver.mode
+        analytic_curve = fitted_curve if mode_now == "analytic" else model(best, mode="analytic")
+    at_bound = [bool(np.isclose(b, l, rtol=1e-6) or np.isclose(b, h, rtol=1e-6)) for b, l, h in zip(best, lo, hi)]
+    report = {
+        "scene": source, "data": data.source, "mode": scene.solver.mode, "params": list(params),
+        "start": dict(zip(params, start.tolist())),
+        "bounds": {k: [float(a), float(b)] for k, a, b in zip(params, lo, hi)},
+        "best": dict(zip(params, best.tolist())),
+        "standard_error": dict(zip(params, se.tolist())),
+        "relative_standard_error": dict(zip(params, (se / np.abs(best)).tolist())),
+        "covariance": cov.tolist(), "correlation": corr.tolist(), "at_bound": dict(zip(params, at_bound)),
+        "chi2": chi2, "dof": dof, "reduced_chi2": red,
+        "errors": "absolute (std_um column)" if data.std_um is not None else "scaled by the reduced chi2 (no std_um)",
+        "success": bool(res.success), "status": int(res.status), "message": str(res.message),
+        "nfev": int(res.nfev), "njev": int(res.njev) if res.njev is not None else None,
+        "forward_passes": model.n_passes, "forward_runs": model.n_runs, "warm_started_runs": model.n_warm,
+        "unconverged_runs": model.unconverged, "run_wall_time_s": model.run_wall_time_s,
+        "diff_step": diff_step, "executor": getattr(runner, "spec", "local:1" if runner is None else "custom"),
+        "device": device, "overrides": {k: v for k, v in base.items()},
+        "points": {"separation_um": data.separation_um.tolist(), "major_axis_um": y.tolist(),
+                   "std_um": data.std_um.tolist() if data.std_um is not None else None,
+                   "model_um": fitted_curve[index].tolist(),
+                   "residual_um": (fitted_curve[index] - y).tolist()},
+        "curve": {"separation_um": separations.tolist(), "model_um": fitted_curve.tolist(),
+                  "analytic_um": analytic_curve.tolist() if analytic_curve is not None else None},
+        "data_comments": list(data.comments),
+        "warp_rbc_version": __version__,
+    }
+    report["wall_time_s"] = time.perf_counter() - t0
+    if out_dir is not None:
+        write_fit(out_dir, report, title if title is not None else scene.title)
+    return report
+
+
+def write_fit(out_dir: str | Path, report: dict, title: str = "") -> None:
+    """``fit.json`` and the Fig. 7-style ``fit.png`` (atomically)."""
+    from .fit_figure import fit_figure
+    from .io import atomic_write_json
+
+    out = Path(out_dir)
+    atomic_write_json(out / "fit.json", report)
+    fit_figure(report, out / "fit.png", title=title)
+
+
+def synthesize(scene_path: str | Path, values: dict[str, float], separations_um: Sequence[float],
+               noise_std_um: float = 0.0, seed: int = 0, overrides: dict[str, Any] | None = None,
+               runner: Callable | None = None, device: str = "cpu") -> FitData:
+    """Synthetic data from the model itself: the major axis (µm) at ``separations_um`` for the scene
+    with ``values`` set, plus Gaussian noise of ``noise_std_um`` (numpy default_rng(seed)); the
+    std_um column is ``noise_std_um`` when it is > 0."""
+    keys = tuple(values)
+    d = np.asarray(separations_um, dtype=float)
+    model = ForwardModel(str(scene_path), keys, d, dict(overrides or {}),
+                         runner or (lambda fn, items: [fn(t) for t in items]), device, warm_start=False)
+    y = model([values[k] for k in keys])
+    if noise_std_um > 0:
+        y = y + np.random.default_rng(seed).normal(0.0, noise_std_um, y.size)
+    std = np.full(d.size, noise_std_um) if noise_std_um > 0 else None
+    return FitData(d, y, std, "<synthetic>")
