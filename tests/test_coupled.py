@@ -75,7 +75,8 @@ def test_paper_findings_on_stress_redistribution(iterative_normal):
     # the stretched membrane); at D = 0 the single-axis stress stretches along z, not x.
     sim, redistributed = iterative_normal[6.34]
     d0 = redistributed["initial_diameter_um"]
-    static = run(NORMAL, trap__separation_um=6.34, solver__mode="static")[1]["major_axis_um"]
+    # the paper's static deformation: membrane theory under the stress of the undeformed sphere
+    static = run(NORMAL, trap__separation_um=6.34, solver__mode="analytic")[1]["major_axis_um"]
     print(f"D = 6.34: static major axis {static:.4f}, redistributed {redistributed['major_axis_um']:.4f} µm "
           f"(d0 {d0:.4f})")
     assert redistributed["major_axis_um"] - d0 < static - d0
