@@ -64,11 +64,20 @@ def test_physical_integrator_reports_sim_time(tmp_path):
     assert not s["converged"] and s["steps"] == 300
 
 
-def test_scene_with_beams_is_not_wired_yet():
+def test_beams_build_the_optical_term_only_where_the_mode_uses_it():
+    # "Model only what a scene requires": the optical term joins the force terms in the coupled
+    # modes; the analytic mode integrates nothing (no solver) and keeps the optics out of the
+    # force list; a load-only scene has no optics at all.
     raw = _raw()
-    raw["trap"] = {"separation_um": 2.0}
-    with pytest.raises(NotImplementedError, match="optical coupling"):
-        Simulation(scene_from_dict(raw))
+    raw["trap"] = {"separation_um": 2.0, "rays_per_beam": 500}
+    for mode in ("static", "iterative", "dynamic"):
+        raw["solver"] = {"mode": mode}
+        sim = Simulation(scene_from_dict(raw))
+        assert [t.name for t in sim.all_terms][-1] == "optical" and sim.solver is not None
+    raw["solver"] = {"mode": "analytic"}
+    sim = Simulation(scene_from_dict(raw))
+    assert "optical" not in [t.name for t in sim.all_terms] and sim.solver is None and sim.optics is not None
+    assert Simulation(scene_from_dict(_raw())).optics is None
 
 
 def test_only_requested_terms_are_built():
