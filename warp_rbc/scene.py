@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import tomllib
 import typing
-from dataclasses import MISSING, asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +24,6 @@ def _spec(default, *, choices=None, check=None, allowed=None, tokens=()):
     """A scene key: default, allowed enum ``choices``, predicate ``check`` (with ``allowed`` text),
     and string ``tokens`` accepted in place of a number (``"auto"``, ``"uniform"``)."""
     meta = {"choices": choices, "check": check, "allowed": allowed, "tokens": tokens}
-    if isinstance(default, (list, dict)):
-        return field(default_factory=lambda: default, metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -457,11 +455,3 @@ def _deepcopy(x):
     if isinstance(x, list):
         return [_deepcopy(v) for v in x]
     return x
-
-
-def defaults_of(cls) -> dict[str, Any]:
-    """Default values of a table (for documentation and tests)."""
-    out = {}
-    for f in fields(cls):
-        out[f.name] = f.default_factory() if f.default is MISSING else f.default
-    return out
