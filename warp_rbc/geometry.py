@@ -79,6 +79,18 @@ def signed_volume_um3(vertices_um: np.ndarray, faces: np.ndarray) -> float:
     return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
 
 
+def volume_centroid_um(vertices_um: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Centroid (µm) of the enclosed solid: Σ V_t (p0+p1+p2)/4 / V over the tetrahedra on the origin
+    (the vertex mean for a degenerate, zero-volume mesh)."""
+    v = np.asarray(vertices_um, dtype=np.float64)
+    p0, p1, p2 = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
+    vt = np.einsum("ij,ij->i", p0, np.cross(p1, p2)) / 6.0
+    total = vt.sum()
+    if abs(total) < 1e-300:
+        return v.mean(axis=0)
+    return (vt[:, None] * (p0 + p1 + p2)).sum(axis=0) / (4.0 * total)
+
+
 def face_normals_areas(vertices_um: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit outward face normals (F, 3) and face areas (F,) in µm²."""
     v = np.asarray(vertices_um, dtype=np.float64)[faces]

@@ -16,7 +16,7 @@ import numpy as np
 import warp as wp
 
 from .geometry import (Surface, axis_pole_vertices, edge_topology, face_normals_areas, mean_edge_length_um,
-                       signed_volume_um3, surface_of_cell, vertex_normals_areas)
+                       signed_volume_um3, surface_of_cell, vertex_normals_areas, volume_centroid_um)
 from .runtime import init_warp
 from .scene import ConstraintsSpec, LoadSpec, MembraneSpec, Scene, VolumeSpec
 
@@ -150,7 +150,7 @@ class Model:
         volume0 = signed_volume_um3(X, faces)
         area0 = float(a_f.sum())
         radius = float(np.sqrt(area0 / (4.0 * np.pi)))
-        center = np.asarray(center_um if center_um is not None else _volume_centroid(X, faces), dtype=np.float64)
+        center = np.asarray(center_um if center_um is not None else volume_centroid_um(X, faces), dtype=np.float64)
 
         # rest in-plane frames: e1 along the first edge, e2 = n × e1; Dm = [e·(x1−x0), e·(x2−x0)]
         p0, p1, p2 = X[faces[:, 0]], X[faces[:, 1]], X[faces[:, 2]]
@@ -203,13 +203,6 @@ class Model:
                    volume0_um3=volume0, area0_um2=area0, mean_edge_um=mean_edge_length_um(X, faces),
                    equivalent_radius_um=radius, pole_indices=poles, pole_axes=axes, pole_max_angle_rad=worst,
                    warp=arrays)
-
-
-def _volume_centroid(X: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Centroid of the enclosed solid (µm): Σ V_t (p0+p1+p2)/4 / V over the tetrahedra on the origin."""
-    p0, p1, p2 = X[faces[:, 0]], X[faces[:, 1]], X[faces[:, 2]]
-    vt = np.einsum("ij,ij->i", p0, np.cross(p1, p2)) / 6.0
-    return (vt[:, None] * (p0 + p1 + p2)).sum(axis=0) / (4.0 * vt.sum())
 
 
 class State:

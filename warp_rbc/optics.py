@@ -15,7 +15,7 @@ import numpy as np
 import warp as wp
 
 from .beams import RaySet, rays_of_beams
-from .geometry import face_normals_areas, is_convex, mean_edge_length_um, vertex_normals_areas
+from .geometry import face_normals_areas, is_convex, mean_edge_length_um, vertex_normals_areas, volume_centroid_um
 from .kernels import loads as kernels_loads
 from .kernels import optics as kern
 from .model import Term, launch_cmd
@@ -125,7 +125,7 @@ class OpticalTracer:
             self._set_rays(v)
         self._vertex_force.zero_()
         self._face_force.zero_()
-        volume_center = _volume_centroid(v, self.faces)
+        volume_center = volume_centroid_um(v, self.faces)
         self.convex = is_convex(v, self.faces)
         n = len(self._rays)
         if n:
@@ -173,16 +173,6 @@ class OpticalTracer:
 
 def _reach(v: np.ndarray, center: np.ndarray) -> float:
     return float(np.linalg.norm(v - center, axis=1).max())
-
-
-def _volume_centroid(v: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Centroid of the enclosed volume (µm), by signed tetrahedra from the origin."""
-    a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
-    vol = np.einsum("ij,ij->i", a, np.cross(b, c)) / 6.0
-    total = vol.sum()
-    if abs(total) < 1e-300:
-        return v.mean(axis=0)
-    return ((a + b + c) / 4.0 * vol[:, None]).sum(axis=0) / total
 
 
 class OpticalTerm(Term):
