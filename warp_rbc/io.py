@@ -70,7 +70,8 @@ def to_jsonable(value: Any) -> Any:
 
 
 def atomic_write_json(path: str | Path, data: dict[str, Any]) -> Path:
-    return atomic_write_text(path, json.dumps(to_jsonable(data), indent=2) + "\n")
+    """Strict JSON: NaN and ±inf are written as null (``allow_nan=False`` refuses any left over)."""
+    return atomic_write_text(path, json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
 def atomic_write_csv(path: str | Path, header: list[str], rows) -> Path:

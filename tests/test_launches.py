@@ -1,0 +1,75 @@
+"""Model only what a scene requires (DESIGN.md): a term the scene does not ask for is never built
+and never launched. Proved by counting every Warp launch of a run, by kernel file (= term)."""
+
+import warnings
+
+import pytest
+
+from warp_rbc.model import counting_launches, launches_by_term
+from warp_rbc.scene import scene_from_dict
+from warp_rbc.simulation import Simulation
+
+QUIET = {"output": {"usd": False, "plots": False}}
+TRAP = {"separation_um": 5.07, "rays_per_beam": 500}
+
+
+def run_counted(tables: dict):
+    scene = scene_from_dict({**QUIET, **tables})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with counting_launches() as counts:
+            summary = Simulation(scene).run(quiet=True).summary
+    return summary, counts, launches_by_term(counts)
+
+
+def base(**tables):
+    out = {"cell": {"mesh_level": 2}, "membrane": {"model": "hookean"},
+           "solver": {"mode": "static", "max_steps": 200}, "trap": dict(TRAP)}
+    for k, v in tables.items():
+        if v is None:
+            out.pop(k)
+        else:
+            out[k] = {**out.get(k, {}), **v}
+    return out
+
+
+def test_bending_is_launched_only_when_kappa_is_positive():
+    s0, _, t0 = run_counted(base(membrane={"bending_modulus_pN_um": 0.0}))
+    s1, _, t1 = run_counted(base(membrane={"bending_modulus_pN_um": 0.2}))
+    assert "bending" not in t0 and "bending" not in s0["terms"]
+    assert t1["bending"] >= 5 * s1["steps"] and "bending" in s1["terms"]  # five kernels a step
+    assert t0["elastic"] > 0 and t1["elastic"] > 0
+
+
+def test_a_scene_without_beams_launches_no_optics():
+    s, _, by_term = run_counted(base(trap=None, loads={}) | {"loads": [{"kind": "cos2", "amplitude_Pa": 0.05}]})
+    assert "optics" not in by_term and "optical" not in s["terms"] and s["retraces"] == 0
+    assert by_term["loads"] > 0 and s["steps"] > 0
+
+
+def test_static_mode_traces_once():
+    s, counts, _ = run_counted(base())
+    assert s["steps"] >= 100
+    assert counts["optics.trace_rays"] == 1 == s["retraces"]
+    # the dead load is added every step by one launch
+    assert counts["loads.add_forces"] >= s["steps"]
+
+
+def test_dynamic_mode_traces_once_per_retrace():
+    s, counts, _ = run_counted(base(solver={"mode": "dynamic", "retrace_every": 20, "max_steps": 200}))
+    assert s["retraces"] >= 5 and counts["optics.trace_rays"] == s["retraces"]
+
+
+@pytest.mark.parametrize("mode, launched", [("free", False), ("conserved", True)])
+def test_volume_kernels_only_when_the_volume_is_held(mode, launched):
+    s, _, by_term = run_counted(base(volume={"mode": mode}))
+    assert ("volume" in by_term) is launched
+    assert any(t.startswith("volume") for t in s["terms"]) is launched
+
+
+def test_analytic_mode_traces_once_and_integrates_nothing():
+    _, counts, by_term = run_counted(base(solver={"mode": "analytic"}))
+    assert counts["optics.trace_rays"] == 1
+    # no solver, no time steps (membrane theory in NumPy): the membrane kernels run only to
+    # set up (rest curvature) and report the final shape's elastic energy and pressure
+    assert "integrate" not in by_term and max(counts.values()) <= 2, counts
