@@ -23,9 +23,10 @@ SUMMARY_KEYS = ("major_axis_um", "minor_axis_um", "z_extent_um", "initial_diamet
 HISTORY_HEADER = "step,time_s,major_axis_um,minor_axis_um,z_extent_um,volume_um3,residual,retraces"
 RUN_SCENES = ["paper_dual_trap_normal", "paper_dual_trap_nem", "dual_trap_dynamic", "single_beam",
               "validate_cos2", "validate_pressure"]
+TIME_SCENES = ["relaxation", "floating_trap", "paper_protocol"]  # physical time, a minute or two each
 
 
-@pytest.mark.parametrize("name", RUN_SCENES)
+@pytest.mark.parametrize("name", RUN_SCENES + [pytest.param(n, marks=pytest.mark.slow) for n in TIME_SCENES])
 def test_shipped_scene_runs_as_is(tmp_path, name):
     out = tmp_path / name
     assert main(["run", str(ROOT / "scenes" / f"{name}.toml"), "--out", str(out), "--quiet"]) == 0

@@ -13,11 +13,12 @@ import time
 
 import numpy as np
 import pytest
+from reference_stiffness import dense_stiffness
 
 from warp_rbc.errors import InstabilityError, SceneError
 from warp_rbc.geometry import icosphere
 from warp_rbc.integrate import estimate_stiffness, make_solver
-from warp_rbc.model import Model, State
+from warp_rbc.model import Model
 from warp_rbc.scene import MembraneSpec, scene_from_dict
 from warp_rbc.simulation import Simulation, Stepper, build_terms
 
@@ -43,23 +44,9 @@ def test_power_iteration_matches_a_dense_eigensolve():
     m = Model.build(icosphere(RHO_UM, 1), MembraneSpec(bending_modulus_pN_um=0.2))
     terms = build_terms(m)
     est = estimate_stiffness(m, terms, iterations=200)
-    st = State(m)
-    n = 3 * m.n_vertices
-    h = 1e-6 * m.mean_edge_um
-    k = np.zeros((n, n))
-    for j in range(n):
-        d = np.zeros(n)
-        d[j] = h
-        fs = []
-        for sgn in (1, -1):
-            st.set_positions(m.rest_vertices_um + sgn * d.reshape(-1, 3))
-            st.f.zero_()
-            for t in terms:
-                t.apply(st)
-            fs.append(st.forces_pN().ravel())
-        k[:, j] = -(fs[0] - fs[1]) / (2 * h)
+    k = dense_stiffness(m, terms)
     s = 1 / np.sqrt(np.repeat(m.mass_np, 3))
-    lam = np.linalg.eigvalsh(0.5 * (k + k.T) * s[:, None] * s[None, :]).max()
+    lam = np.linalg.eigvalsh(k * s[:, None] * s[None, :]).max()
     assert est.omega2_max == pytest.approx(lam, rel=1e-3)
 
 

@@ -89,6 +89,17 @@ def cmd_run(args) -> int:
         print(f"{scene.title}: major axis {s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), "
               f"z extent {s['z_extent_um']:.4f} µm, converged={s['converged']} after {s['steps']} steps; "
               f"wrote {_out_dir(args, path)}/")
+        fit = s.get("relaxation")
+        if fit and "tau_s" in fit:
+            taus = ", ".join(f"{t * 1e3:.4g} ± {e * 1e3:.2g} ms" for t, e in zip(fit["tau_s"], fit["tau_err_s"]))
+            print(f"recovery after the light went off: τ = {taus} ({fit['model']}-exponential fit of the major axis "
+                  f"from t = {fit['t0_s']:.4g} s; η_m/μ = {s['retardation_time_s'] * 1e3:.4g} ms)")
+        elif fit:
+            print(f"recovery fit: {fit['error']}")
+        if s.get("trap"):
+            o = s["trap"]["offset_from_focus_um"]
+            print(f"floating cell: centre offset from the foci ({o[0]:.4f}, {o[1]:.4f}, {o[2]:.4f}) µm, residual "
+                  f"net force {s['trap']['net_force_rel']:.2e} of n·P/c")
     return 0
 
 
@@ -159,6 +170,17 @@ def cmd_fit(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    """Speed against accuracy for one scene: bench.csv, bench.json, bench.png."""
+    from .bench import run_bench
+
+    path = Path(args.scene)
+    size = "quick" if args.quick else args.size
+    out = Path(args.out) if args.out else Path("runs") / path.stem / "bench"
+    run_bench(path, out, size=size, overrides=_parse_sets(args.set), device=args.device, quiet=args.quiet)
+    return 0
+
+
 EXECUTOR_HELP = "where the independent runs go: local[:N] (N processes; local:1 in-process) or dask:ADDRESS"
 
 
@@ -196,10 +218,15 @@ def build_parser() -> argparse.ArgumentParser:
                       help="finite-difference step relative to the start values (default 1e-2)")
     fitp.add_argument("--max-nfev", type=int, default=None, help="limit on least-squares evaluations")
     fitp.add_argument("--executor", default="local", help=EXECUTOR_HELP + " (default local: all cores)")
+    bench = sub.add_parser("bench", help="speed against accuracy: error vs wall time of each knob; bench.csv/json/png")
+    common(bench)
+    bench.add_argument("--quick", action="store_true", help="the small study (a few minutes); same as --size quick")
+    bench.add_argument("--size", choices=["full", "quick", "tiny"], default="full",
+                       help="how many and how fine the runs are (default full; tiny: a smoke test in seconds)")
     return parser
 
 
-COMMANDS = {"run": cmd_run, "forces": cmd_forces, "sweep": cmd_sweep, "fit": cmd_fit}
+COMMANDS = {"run": cmd_run, "forces": cmd_forces, "sweep": cmd_sweep, "fit": cmd_fit, "bench": cmd_bench}
 
 
 def main(argv: list[str] | None = None) -> int:

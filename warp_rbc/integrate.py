@@ -22,7 +22,7 @@ import warp as wp
 
 from .errors import SceneError
 from .kernels import integrate as K
-from .model import Model, State, launch_cmd
+from .model import Model, State, forces_of, launch_cmd
 
 AUTO_SAFETY = 0.5
 #: the power-iteration estimate approaches ω²_max from below; the limit uses this margin on it
@@ -57,11 +57,7 @@ def estimate_stiffness(model: Model, terms, iterations: int = 80, seed: int = 0,
     mass = model.mass_np[:, None]
 
     def forces(pos):
-        st.set_positions(pos)
-        st.f.zero_()
-        for t in terms:
-            t.apply(st)
-        return st.forces_pN()
+        return forces_of(st, terms, pos)
 
     rng = np.random.default_rng(seed)
     u = rng.standard_normal(x0.shape)

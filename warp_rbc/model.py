@@ -8,6 +8,8 @@ Units: µm, pN, s; mass in pN·s²/µm, drag in pN·s/µm.
 from __future__ import annotations
 
 import weakref
+from collections import Counter
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -236,6 +238,16 @@ class State:
         return other
 
 
+def forces_of(state: "State", terms, positions_um: np.ndarray) -> np.ndarray:
+    """(V, 3) forces (pN) of ``terms`` at ``positions_um``, evaluated on ``state`` (a scratch state:
+    its positions and forces are overwritten)."""
+    state.set_positions(positions_um)
+    state.f.zero_()
+    for t in terms:
+        t.apply(state)
+    return state.forces_pN()
+
+
 class Term:
     """A force term: ``apply(state)`` adds its forces (pN) into ``state.f``; ``energy(state)``
     returns its energy (pN·µm) or None for a non-conservative term. Subclasses implement
@@ -265,7 +277,57 @@ class Term:
         return {"name": self.name}
 
 
+#: the active launch counters of :func:`counting_launches` (innermost last)
+_LAUNCH_COUNTERS: list[Counter] = []
+
+
+def kernel_name(kernel) -> str:
+    """``<kernel file>.<kernel>``, e.g. ``bending.bending_edge_force``: the file names the term."""
+    return f"{kernel.module.name.rsplit('.', 1)[-1]}.{kernel.key}"
+
+
 def launch_cmd(kernel, dim: int, inputs: list, device) -> Callable[[], Any]:
-    """A recorded Warp launch (replayed without re-resolving the arguments), as a callable."""
+    """A recorded Warp launch (replayed without re-resolving the arguments), as a callable.
+    Recorded inside :func:`counting_launches` blocks, each replay is counted in each of them under
+    :func:`kernel_name`."""
     cmd = wp.launch(kernel, dim=dim, inputs=inputs, device=device, record_cmd=True)
-    return cmd.launch
+    if not _LAUNCH_COUNTERS:
+        return cmd.launch
+    counters, name, replay = tuple(_LAUNCH_COUNTERS), kernel_name(kernel), cmd.launch
+
+    def counted():
+        for counts in counters:  # nested blocks all count
+            counts[name] += 1
+        replay()
+
+    return counted
+
+
+@contextmanager
+def counting_launches():
+    """Count every Warp kernel launch in the block — direct ``wp.launch`` calls and replays of the
+    launches recorded there by :func:`launch_cmd` — by :func:`kernel_name`; yields the Counter.
+    (A program recorded inside the block keeps counting into it when replayed later.)"""
+    counts: Counter = Counter()
+    direct = wp.launch
+
+    def launch(kernel, *args, **kwargs):
+        if not kwargs.get("record_cmd", False):
+            counts[kernel_name(kernel)] += 1
+        return direct(kernel, *args, **kwargs)
+
+    _LAUNCH_COUNTERS.append(counts)
+    wp.launch = launch
+    try:
+        yield counts
+    finally:
+        wp.launch = direct
+        _LAUNCH_COUNTERS.remove(counts)
+
+
+def launches_by_term(counts: Counter) -> dict[str, int]:
+    """Launches summed by kernel file (one file per term: ``bending``, ``elastic``, ``optics``…)."""
+    out: Counter = Counter()
+    for name, n in counts.items():
+        out[name.split(".", 1)[0]] += n
+    return dict(sorted(out.items()))

@@ -171,6 +171,13 @@ class OpticalTracer:
         )
 
 
+def dark_forces(vertices_um: np.ndarray, faces: np.ndarray) -> OpticalForces:
+    """The forces of no light on a shape: zeros, no ray traced."""
+    nv, nf, z3 = len(vertices_um), len(faces), np.zeros(3)
+    return OpticalForces(np.zeros((nv, 3)), np.zeros((nf, 3)), np.zeros(nf), np.zeros(nv), z3, z3, z3, z3, 0.0, 0, 0,
+                         0.0, np.zeros((0, 3)))
+
+
 def _reach(v: np.ndarray, center: np.ndarray) -> float:
     return float(np.linalg.norm(v - center, axis=1).max())
 
@@ -191,7 +198,16 @@ class OpticalTerm(Term):
         self.retraces = 0
         self.trace_time_s = 0.0
 
+    @property
+    def dark(self) -> bool:
+        """True when every beam has power 0 (the light is off): nothing to trace."""
+        return all(b.power_mW == 0 for b in self.tracer.beams)
+
     def retrace(self, vertices_um) -> OpticalForces:
+        if self.dark:
+            self.forces.zero_()
+            self.last = dark_forces(np.asarray(vertices_um, dtype=np.float64), self.model.faces_np)
+            return self.last
         self.last = self.tracer.trace(vertices_um)
         self.forces.assign(self.last.vertex_force_pN.astype(self.model.np_dtype))
         self.retraces += 1

@@ -21,7 +21,9 @@ FRAMES_PER_SECOND = 24.0
 class Recorder:
     """History rows (every ``output.frame_every`` steps, and whenever forced) and, when
     ``output.usd``, one USD frame per row. USD time code = the row's index (equilibrium runs) or
-    physical time × ``FRAMES_PER_SECOND`` (time-resolved runs: the viewer plays in real time)."""
+    physical time × ``FRAMES_PER_SECOND`` × ``output.slow_motion`` (time-resolved runs; the stage
+    has ``timeCodesPerSecond`` = ``FRAMES_PER_SECOND``, so a viewer plays one simulated second in
+    ``slow_motion`` seconds)."""
 
     def __init__(self, scene, faces: np.ndarray, out_dir: Path | None, physical_time: bool, quiet: bool,
                  version: str):
@@ -30,6 +32,7 @@ class Recorder:
         self.physical_time = physical_time
         self.frame_every = scene.output.frame_every
         self.checkpoint_every = scene.output.checkpoint_every
+        self.codes_per_sim_second = FRAMES_PER_SECOND * scene.output.slow_motion
         self.history: dict[str, list] = {k: [] for k in HISTORY_COLUMNS}
         self.progress = Progress(scene.solver.max_steps, quiet=quiet)
         self._last_step: int | None = None
@@ -60,7 +63,7 @@ class Recorder:
             self.history[k].append(np.nan if v is None else v)
         self._last_step = state.step
         if self.usd is not None:
-            code = state.time_s * FRAMES_PER_SECOND if self.physical_time else float(self.rows - 1)
+            code = state.time_s * self.codes_per_sim_second if self.physical_time else float(self.rows - 1)
             self.usd.add_frame(code, x, traction_Pa)
         if self.rows % self.checkpoint_every == 0:
             self.checkpoint()

@@ -149,6 +149,8 @@ class SolverSpec:
     relaxation: float | str = _spec(1.0, check=lambda v: 0 < v <= 1, allowed='0 < r <= 1 or "aitken"', tokens=("aitken",))
     max_steps: int = _spec(200000, check=lambda v: v >= 1, allowed="an integer >= 1")
     dt_s: float | str = _spec("auto", check=_positive, allowed='a number > 0 or "auto"', tokens=("auto",))
+    mass_scale: float = _spec(1.0, **POS)  # numerical mass / enclosed fluid's, with membrane viscosity
+    net_force_tolerance: float = _spec(1e-5, **POS)  # floating cell: |net optical force| / (n_medium ΣP/c)
 
 
 @dataclass(frozen=True)
@@ -170,6 +172,7 @@ class OutputSpec:
     frame_every: int = _spec(50, check=lambda v: v >= 1, allowed="an integer >= 1")
     checkpoint_every: int = _spec(20, check=lambda v: v >= 1, allowed="an integer >= 1")
     plots: bool = _spec(True)
+    slow_motion: float = _spec(1.0, **POS)  # USD playback: viewer seconds per simulated second
 
 
 TABLES: dict[str, type] = {
@@ -186,11 +189,17 @@ TABLES: dict[str, type] = {
 ARRAYS: dict[str, type] = {"beams": BeamSpec, "loads": LoadSpec}
 NESTED_ARRAYS: dict[type, dict[str, type]] = {TrapSpec: {"timeline": TimelinePoint}}
 
-# Presets set solver keys that a scene does not set itself (explicit keys override a preset).
+# Presets fill the keys a scene does not set itself (explicit keys and --set override a preset):
+# resolution (cell.mesh_level, rays per beam: trap.rays_per_beam, or each [[beams]] entry's rays),
+# optics.max_events and the solver's tolerances. Chosen from `warp-rbc bench` on the normal cell
+# (README, "Choosing accuracy", with the error each gives); "balanced" is the defaults.
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
-    "fast": {"solver": {"retrace_every": 40, "force_tolerance": 1e-4, "shape_tolerance": 1e-4}},
-    "balanced": {},
-    "accurate": {"solver": {"retrace_every": 10, "force_tolerance": 1e-6, "shape_tolerance": 1e-6}},
+    "fast": {"cell": {"mesh_level": 3}, "trap": {"rays_per_beam": 5000}, "optics": {"max_events": 4},
+             "solver": {"retrace_every": 40, "force_tolerance": 1e-4, "shape_tolerance": 1e-4}},
+    "balanced": {"cell": {"mesh_level": 4}, "trap": {"rays_per_beam": 20000}, "optics": {"max_events": 6},
+                 "solver": {"retrace_every": 20, "force_tolerance": 1e-5, "shape_tolerance": 1e-5}},
+    "accurate": {"cell": {"mesh_level": 5}, "trap": {"rays_per_beam": 80000}, "optics": {"max_events": 8},
+                 "solver": {"retrace_every": 10, "force_tolerance": 1e-5, "shape_tolerance": 1e-6}},
 }
 
 
@@ -278,12 +287,7 @@ def scene_from_dict(raw: dict[str, Any], source: str = "<scene>", overrides: dic
     for key in raw:
         if key not in TABLES and key not in ARRAYS and key != "title":
             raise SceneError(source, key, "unknown table or key", ", ".join(["title", *TABLES, *ARRAYS]))
-    preset = raw.get("solver", {}).get("preset", "balanced") if isinstance(raw.get("solver"), dict) else "balanced"
-    for table, values in PRESETS.get(preset, {}).items():
-        dest = raw.setdefault(table, {})
-        if isinstance(dest, dict):
-            for k, v in values.items():
-                dest.setdefault(k, v)
+    _apply_preset(raw)
 
     title = raw.get("title", Path(source).stem)
     if not isinstance(title, str):
@@ -309,6 +313,28 @@ def scene_from_dict(raw: dict[str, Any], source: str = "<scene>", overrides: dic
     beams = beams_of_trap(trap) if trap is not None else arrays["beams"]
     _check_physics(source, specs, beams, medium, cell, base_dir)
     return Scene(title=title, beams=beams, loads=arrays["loads"], source=source, **specs)
+
+
+def _apply_preset(raw: dict) -> None:
+    """Fill the keys the scene leaves unset from its ``solver.preset`` (default "balanced"). A
+    preset never creates a [trap]: its ``trap.rays_per_beam`` goes to the trap the scene has, or
+    as ``rays`` to each [[beams]] entry."""
+    solver = raw.get("solver")
+    preset = solver.get("preset", "balanced") if isinstance(solver, dict) else "balanced"
+    for table, values in PRESETS.get(preset, {}).items():
+        if table == "trap":
+            if isinstance(raw.get("trap"), dict):
+                dests = [(raw["trap"], values)]
+            else:
+                beams = raw.get("beams") if isinstance(raw.get("beams"), list) else []
+                dests = [(b, {"rays": values["rays_per_beam"]}) for b in beams
+                         if isinstance(b, dict) and "rays_per_beam" in values]
+        else:
+            dests = [(raw.setdefault(table, {}), values)]
+        for dest, vals in dests:
+            if isinstance(dest, dict):
+                for k, v in vals.items():
+                    dest.setdefault(k, v)
 
 
 def _check_physics(source, specs, beams, medium, cell, base_dir):

@@ -18,19 +18,21 @@ import numpy as np
 import warp as wp
 
 from . import measures
+from .analytic import AnalyticResponse, sphere_response
 from .bending import BendingTerm
-from .constraints import Constraint, build_constraints
+from .constraints import Constraint, RigidMotionConstraint, build_constraints
 from .elastic import build_elastic_terms
 from .errors import InstabilityError, SceneError
-from .integrate import StiffnessEstimate, Solver, estimate_stiffness, make_solver
-from .analytic import AnalyticResponse, sphere_response
+from .integrate import Solver, StiffnessEstimate, estimate_stiffness, make_solver
 from .io import atomic_write, atomic_write_json, write_resolved_scene
 from .kernels import integrate as KI
 from .loads import PointLoadTerm, TractionLoadTerm, build_load_terms
-from .model import Model, State, Term
-from .optics import OpticalTerm
+from .model import Model, State, Term, counting_launches, launches_by_term
+from .optics import PN_PER_MW, OpticalTerm
 from .recorder import HISTORY_COLUMNS, Recorder  # noqa: F401 (HISTORY_COLUMNS: the history contract)
 from .scene import Scene
+from .timeline import BeamTimeline
+from .viscous import ViscousSolver
 from .volume import VolumeConstraint, VolumePenaltyTerm, build_volume
 
 #: degree of the spherical-harmonic expansion in the analytic mode (capped by the mesh)
@@ -41,6 +43,12 @@ ITERATION_SHARE = 40
 #: a run stops as unstable when the elastic energy exceeds this × Eh × A0 (≈ 100 % strain everywhere)
 ENERGY_RUNAWAY_FACTOR = 1.0
 CHECK_EVERY = 20
+#: rigid shift (µm) of the finite differences that measure the trap stiffness of a floating cell
+TRAP_PROBE_UM = 0.05
+PHYSICAL_INTEGRATORS = ("damped", "overdamped")
+#: a recovery is fitted once its excursion is below this fraction of the initial one: large
+#: excursions recover faster or slower than τ where the membrane and bending are nonlinear
+RECOVERY_FIT_FRACTION = float(np.exp(-2.0))
 
 
 def build_terms(model: Model, source: str = "<scene>") -> list[Term]:
@@ -139,11 +147,12 @@ class Stepper:
         return energy
 
     def relax(self, state: State, max_steps: int, force_tolerance: float, shape_tolerance: float,
-              on_check=None, retrace=None) -> RelaxInfo:
+              on_check=None, retrace=None, chunk=None) -> RelaxInfo:
         """Step until residual < force_tolerance and the relative change of the vertex extents
         between checks < shape_tolerance (checked every ``check_every`` steps), or max_steps.
         ``retrace(state, x, settled)``, when given, is asked at every check whether it renewed a
-        load (the optics): a run that would have settled goes on while it says so."""
+        load (the optics): a run that would have settled goes on while it says so. ``chunk(state)``,
+        when given, caps the steps to the next check (a schedule's next event)."""
         t0 = time.perf_counter()
         for c in self.constraints:
             c.refresh(state)
@@ -151,6 +160,8 @@ class Stepper:
         done, res, change, converged = 0, float("inf"), float("inf"), False
         while done < max_steps:
             n = min(self.check_every, max_steps - done)
+            if chunk is not None:
+                n = max(1, min(n, chunk(state)))
             for _ in range(n):
                 self.step(state)
             done += n
@@ -195,11 +206,10 @@ class Simulation:
         if m.bending_modulus_pN_um == 0:
             warnings.warn("membrane.bending_modulus_pN_um = 0: without bending the result depends on the mesh "
                           "resolution (PHYSICS.md §8)", stacklevel=2)
-        if m.viscosity_pN_s_per_um > 0 and scene.solver.integrator != "fire":
-            raise SceneError(scene.source, "membrane.viscosity_pN_s_per_um",
-                             "membrane viscosity with a time-resolved integrator is not available yet",
-                             "0, or integrator = \"fire\" (equilibrium does not depend on it)")
         self.mode = scene.solver.mode if scene.beams else "equilibrium"
+        self.floating = scene.constraints.mode == "trap"
+        self.timeline = BeamTimeline.of_trap(scene.trap, scene.source) if scene.trap and scene.trap.timeline else None
+        self._check_time_resolved(scene)
         if self.mode == "analytic" and scene.cell.shape != "sphere":
             raise SceneError(scene.source, "solver.mode", "analytic mode is the membrane theory of a sphere",
                              'cell.shape = "sphere", or another mode')
@@ -212,9 +222,16 @@ class Simulation:
         # membrane theory integrates nothing: no stiffness estimate, no solver
         self.stiffness: StiffnessEstimate | None = None
         self.solver: Solver | None = None
-        if self.mode != "analytic":
+        integrator = scene.solver.integrator
+        if self.mode != "analytic" and integrator in PHYSICAL_INTEGRATORS and (
+                m.viscosity_pN_s_per_um > 0 or self.floating):
+            volume = next((c for c in self.constraints if isinstance(c, VolumeConstraint)), None)
+            self.solver = ViscousSolver(self.model, self.terms, integrator, scene.solver.dt_s, scene.source,
+                                        mass_scale=scene.solver.mass_scale, volume=volume)
+            self.solver.post_constraints = [c for c in self.constraints if isinstance(c, RigidMotionConstraint)]
+        elif self.mode != "analytic":
             self.stiffness = estimate_stiffness(self.model, self.terms)
-            self.solver = make_solver(self.model, scene.solver.integrator, scene.solver.dt_s, self.stiffness,
+            self.solver = make_solver(self.model, integrator, scene.solver.dt_s, self.stiffness,
                                       source=scene.source)
         self.state = State(self.model)
         self.check_every = min(CHECK_EVERY, scene.solver.retrace_every) if self.mode == "dynamic" else CHECK_EVERY
@@ -222,6 +239,29 @@ class Simulation:
         self.iterations = 0
         self.iteration_extents: list[dict] = []  # smooth-fit extents of each equilibrium of the iterative mode
         self._stepper: Stepper | None = None
+        self._beam_values: tuple | None = None  # (separation_um, power_mW) the optics hold now
+        self.trap_stiffness_pN_per_um = np.zeros((3, 3))
+
+    @staticmethod
+    def _check_time_resolved(scene: Scene) -> None:
+        """A floating cell and a beam schedule need physical time with the light retraced."""
+        sv, src = scene.solver, scene.source
+        physical = sv.mode == "dynamic" and sv.integrator in PHYSICAL_INTEGRATORS
+        if scene.constraints.mode == "trap":
+            if not scene.beams:
+                raise SceneError(src, "constraints.mode", "a cell floating in the trap needs beams",
+                                 'a [trap] or [[beams]], or mode = "poles" | "free"')
+            if not physical:
+                raise SceneError(src, "constraints.mode", "a floating cell moves in physical time under the light "
+                                 f"retraced on its moving surface (solver mode {sv.mode!r}, integrator {sv.integrator!r})",
+                                 'solver.mode = "dynamic" with integrator = "damped" | "overdamped"')
+            if scene.medium.viscosity_mPa_s <= 0:
+                raise SceneError(src, "medium.viscosity_mPa_s", "a floating cell needs the medium's Stokes drag",
+                                 "a viscosity > 0")
+        if scene.trap is not None and scene.trap.timeline and not physical:
+            raise SceneError(src, "trap.timeline", f"a beam schedule runs in physical time (solver mode {sv.mode!r}, "
+                             f"integrator {sv.integrator!r})",
+                             'solver.mode = "dynamic" with integrator = "damped" | "overdamped"')
 
     # ---- API of DESIGN.md
     @property
@@ -275,19 +315,24 @@ class Simulation:
         rest = measures.smooth_extents_um(model.rest_vertices_um)
         rec = Recorder(scene, model.faces_np, out, self.physical_time, quiet, __version__)
         self._rec = rec
-        try:
-            if self.mode == "analytic":
-                info = self._run_analytic()
-            elif self.mode == "iterative":
-                info = self._run_iterative()
-            else:
-                if self.mode in ("static", "dynamic"):
-                    self.optics.retrace(model.rest_vertices_um)
-                info = self._relax(dynamic=self.mode == "dynamic")
-        except InstabilityError:
-            rec.progress.close()
-            rec.checkpoint()
-            raise
+        with counting_launches() as launches:
+            try:
+                if self.mode == "analytic":
+                    info = self._run_analytic()
+                elif self.mode == "iterative":
+                    info = self._run_iterative()
+                else:
+                    if self.mode in ("static", "dynamic"):
+                        followed = self.timeline is not None and self._follow_timeline(self.state)
+                        if self.floating and not followed:
+                            self._measure_trap(model.rest_vertices_um)
+                        self._retrace(model.rest_vertices_um)
+                    info = self._relax(dynamic=self.mode == "dynamic")
+            except InstabilityError:
+                rec.progress.close()
+                rec.checkpoint()
+                raise
+        self.launches = launches
         x = self.state.vertices_um()
         energy = self.stepper.elastic_energy(self.state)
         final_ext = self._record(x, info.residual, energy, force=True) or measures.smooth_extents_um(x)
@@ -297,6 +342,7 @@ class Simulation:
         summary = self._summary(rest, final_ext, x, info, time.perf_counter() - t0, energy)
         rec.checkpoint()
         hist = rec.arrays()
+        self._relaxation(summary, hist, out)
         if out is not None:
             atomic_write_json(out / "summary.json", summary)
             if scene.output.plots:
@@ -309,37 +355,95 @@ class Simulation:
         return self._rec.row(self.state, x, residual, energy, self.retraces, self.stepper.pressure_Pa(self.state),
                              traction, force=force)
 
+    def _retrace(self, x: np.ndarray) -> None:
+        """Retrace the light on ``x``; a floating cell's trap spring restarts from there."""
+        self.optics.retrace(x)
+        if self.floating:
+            self.solver.trap_center_um = self.solver.centroid_um(x)
+
+    def _follow_timeline(self, state: State) -> bool:
+        """Set the beams the schedule gives at the state's time; True when they changed (a
+        floating cell's trap stiffness is then measured anew)."""
+        values = self.timeline.values_at(state.time_s + 1e-6 * self.solver.dt0_s)
+        if values == self._beam_values:
+            return False
+        self._beam_values = values
+        self.optics.set_beams(self.timeline.beams_at(state.time_s + 1e-6 * self.solver.dt0_s))
+        if self.floating:
+            self._measure_trap(state.vertices_um())
+        return True
+
+    def _measure_trap(self, x: np.ndarray) -> None:
+        """K_trap = −∂F/∂c (pN/µm, 3×3): central differences of the net optical force under rigid
+        shifts c of the shape by ±TRAP_PROBE_UM (6 traces), for the implicit trap spring."""
+        k = np.zeros((3, 3))
+        if not self.optics.dark:
+            for j in range(3):
+                d = np.zeros(3)
+                d[j] = TRAP_PROBE_UM
+                fp = self.optics.tracer.trace(x + d).net_force_pN
+                fm = self.optics.tracer.trace(x - d).net_force_pN
+                k[:, j] = -(fp - fm) / (2.0 * TRAP_PROBE_UM)
+        self.trap_stiffness_pN_per_um = k
+        self.solver.set_trap(k)
+
+    def net_force_rel(self) -> float:
+        """|net optical force of the last trace| / (n_medium ΣP/c)."""
+        if self.optics is None or self.optics.last is None or self.optics.dark:
+            return 0.0
+        scale = self.scene.medium.refractive_index * PN_PER_MW * sum(b.power_mW for b in self.optics.tracer.beams)
+        return float(np.linalg.norm(self.optics.last.net_force_pN) / scale)
+
     def _relax(self, dynamic: bool = False, max_steps: int | None = None) -> RelaxInfo:
         """Relax from the current state; ``dynamic``: retrace every ``retrace_every`` steps (or when a
         vertex moved ``retrace_displacement_fraction`` of an edge), and before settling whenever the
-        shape moved since the last trace."""
+        shape moved since the last trace. A beam schedule is followed step-exactly (its knots fall
+        on step boundaries) and the run does not settle before its last point; a floating cell
+        settles only when the net optical force is below ``net_force_tolerance`` × n_medium ΣP/c."""
         sv, stepper, state = self.scene.solver, self.stepper, self.state
         stepper.assemble(state)
         self._record(state.vertices_um(), stepper.residual(state), stepper.elastic_energy(state), force=True)
-        retrace = None
+        retrace, chunk = None, None
         if dynamic:
             last = {"x": self.state.vertices_um(), "step": self.state.step}
             edge, size = self.model.mean_edge_um, float(np.ptp(self.model.rest_vertices_um, axis=0).max())
+            timeline = self.timeline
 
             def retrace(st, x, settled):
-                moved = float(np.max(np.linalg.norm(x - last["x"], axis=1)))
-                if settled:
-                    due = moved > sv.shape_tolerance * size
+                changed = timeline is not None and self._follow_timeline(st)
+                d = x - last["x"]
+                if self.floating:  # the trap spring carries the rigid shift between retraces: shape change only
+                    d = d - d.mean(axis=0)
+                moved = float(np.max(np.linalg.norm(d, axis=1)))
+                if changed:
+                    due = True
+                elif settled:
+                    due = moved > sv.shape_tolerance * size or (self.floating and
+                                                                self.net_force_rel() > sv.net_force_tolerance)
                 elif sv.retrace_displacement_fraction > 0:
                     due = moved > sv.retrace_displacement_fraction * edge
                 else:
                     due = st.step - last["step"] >= sv.retrace_every
                 if due:
-                    self.optics.retrace(x)
+                    self._retrace(x)
                     last["x"], last["step"] = x, st.step
-                return due
+                if changed:
+                    self._record(x, stepper.residual(st), stepper.elastic_energy(st), force=True)
+                return due or (timeline is not None and st.time_s < timeline.end_s - 1e-6 * self.solver.dt0_s)
+
+            if timeline is not None:
+                def chunk(st):
+                    t_next = timeline.next_knot_s(st.time_s + 1e-6 * self.solver.dt0_s)
+                    if t_next is None:
+                        return stepper.check_every
+                    return int(np.ceil((t_next - st.time_s) / self.solver.dt0_s - 1e-6))
 
         def on_check(st, res, energy, x):
             self._record(x, res, energy)
 
         budget = sv.max_steps - state.step if max_steps is None else min(max_steps, sv.max_steps - state.step)
         return stepper.relax(state, budget, sv.force_tolerance, sv.shape_tolerance, on_check=on_check,
-                             retrace=retrace)
+                             retrace=retrace, chunk=chunk)
 
     def _run_iterative(self) -> RelaxInfo:
         """The paper's loop: trace on a shape, relax to equilibrium under that (dead) load, take the
@@ -395,6 +499,26 @@ class Simulation:
         return RelaxInfo(self.analytic.degree_converged is not None, 0, float("nan"), 0.0, time.perf_counter() - t0)
 
     # ---- outputs
+    def _relaxation(self, summary: dict, hist: dict, out: Path | None) -> None:
+        """After the light goes off for good: the single-exponential recovery of the major axis
+        (warp_rbc.analysis), fitted where its excursion has fallen below RECOVERY_FIT_FRACTION
+        of the initial one (the linear regime), into ``summary["relaxation"]``, and relaxation.png."""
+        t_off = self.timeline.light_off_s() if self.timeline is not None else None
+        if t_off is None:
+            return
+        from .analysis import fit_relaxation, relaxation_figure
+
+        try:
+            fit = fit_relaxation(hist["time_s"], hist["major_axis_um"], t0_s=t_off, column="major_axis_um",
+                                 below_fraction=RECOVERY_FIT_FRACTION)
+        except ValueError as exc:
+            summary["relaxation"] = {"error": str(exc), "t0_s": t_off}
+            return
+        summary["relaxation"] = fit.to_dict()
+        if out is not None and self.scene.output.plots:
+            relaxation_figure(hist["time_s"], hist["major_axis_um"], fit, out / "relaxation.png",
+                              title=self.scene.title, events_s=self.timeline.times_s[1:])
+
     def _summary(self, rest: dict, ext: dict, x: np.ndarray, info: RelaxInfo, wall: float, energy: float) -> dict:
         from . import __version__
 
@@ -430,9 +554,25 @@ class Simulation:
             "rays_per_beam": max((b.rays for b in scene.beams), default=0), "integrator": solver.name if solver else None,
             "dt_s": solver.dt0_s if solver else None, "dt_limit_s": solver.limit_s if solver else None, "elastic_energy_pN_um": energy, "fit_rms_um": ext["fit_rms_um"],
             "precision": model.precision, "terms": terms,
+            "launches": launches_by_term(self.launches), "kernel_launches": dict(self.launches),
+            "retardation_time_s": getattr(solver, "tau_s", None),
+            "trap": self._trap_summary(x) if self.floating else None,
             "term_details": [t.describe() for t in self.all_terms] + [c.describe() for c in self.constraints],
             "warp_rbc_version": __version__, "scene": scene.to_dict(),
         }
+
+    def _trap_summary(self, x: np.ndarray) -> dict:
+        """Where a floating cell settled: volume centroid, its offset from the mean focus, the
+        residual net optical force (pN and relative to n_medium ΣP/c) and the trap stiffness."""
+        from .geometry import volume_centroid_um
+
+        center = volume_centroid_um(x, self.model.faces_np)
+        beams = self.optics.tracer.beams
+        focus = np.mean([b.focus_um for b in beams], axis=0)
+        net = self.optics.last.net_force_pN if self.optics.last is not None else np.zeros(3)
+        return {"center_um": center.tolist(), "offset_from_focus_um": (center - focus).tolist(),
+                "net_force_pN": np.asarray(net).tolist(), "net_force_rel": self.net_force_rel(),
+                "stiffness_pN_per_um": self.trap_stiffness_pN_per_um.tolist()}
 
     @staticmethod
     def _write_plot(path: Path, hist: dict) -> None:

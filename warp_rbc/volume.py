@@ -42,6 +42,8 @@ class VolumeConstraint(Constraint):
     def __init__(self, model: Model):
         super().__init__(model)
         self._scratch: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        #: True when an implicit solver computes the multiplier itself (warp_rbc.viscous): no force projection
+        self.implicit = False
 
     def _s(self, state) -> _VolumeScratch:
         s = self._scratch.get(state)
@@ -63,6 +65,8 @@ class VolumeConstraint(Constraint):
         m, s = self.model, self._s(state)
         n = m.n_vertices
         if which == "force":
+            if self.implicit:
+                return []
             # the gradient is the one evaluated after the previous step (or by refresh)
             return [s.sums.zero_,
                     launch_cmd(K.constraint_dots, n, [s.grad, m.inv_mass, state.f, state.v, s.sums], m.device),
@@ -75,6 +79,13 @@ class VolumeConstraint(Constraint):
 
     def pressure_Pa(self, state: State) -> float:
         return float(self._s(state).pressure.numpy()[0])
+
+    def gradient_um2(self, state: State) -> np.ndarray:
+        """g = ∂V/∂x (V, 3) in µm² at the current positions (evaluated after the last step)."""
+        return self._s(state).grad.numpy().astype(np.float64)
+
+    def set_pressure(self, state: State, pressure_Pa: float) -> None:
+        self._s(state).pressure.assign(np.array([pressure_Pa], dtype=np.float64))
 
     def describe(self):
         return {"name": self.name, "volume0_um3": self.model.volume0_um3}

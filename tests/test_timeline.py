@@ -1,0 +1,87 @@
+"""Beam schedules and the exponential fits of the relaxation analysis.
+
+References: piecewise-linear / step interpolation by hand; exponentials with known time
+constants and seeded noise (the fit must return them within its reported standard errors).
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from warp_rbc.analysis import fit_relaxation
+from warp_rbc.errors import SceneError
+from warp_rbc.scene import TimelinePoint, TrapSpec, scene_from_dict
+from warp_rbc.timeline import BeamTimeline
+
+
+def timeline(*points, sep=5.07, power=89.0):
+    return BeamTimeline.of_trap(TrapSpec(separation_um=sep, power_mW=power, timeline=tuple(points)))
+
+
+def test_step_and_linear_schedules():
+    tl = timeline(TimelinePoint(t_s=0.5, separation_um=2.54),
+                  TimelinePoint(t_s=1.5, separation_um=6.34, interpolation="linear"),
+                  TimelinePoint(t_s=2.0, power_mW=0.0))
+    assert tl.values_at(0.0) == (5.07, 89.0)
+    assert tl.values_at(0.4999) == (5.07, 89.0)
+    assert tl.values_at(0.5) == (2.54, 89.0)                       # a step at its time
+    assert tl.values_at(1.0) == pytest.approx((0.5 * (2.54 + 6.34), 89.0))  # half-way up the ramp
+    assert tl.values_at(1.75) == pytest.approx((6.34, 89.0))        # unset power held
+    assert tl.values_at(99.0) == pytest.approx((6.34, 0.0))         # holds after the last point
+    assert tl.next_knot_s(0.5) == 1.5 and tl.next_knot_s(2.0) is None
+    assert tl.ramping(1.0) and not tl.ramping(1.75)
+    assert tl.light_off_s() == 2.0
+    beams = tl.beams_at(1.0)
+    assert [b.focus_um[0] for b in beams] == pytest.approx([-2.22, 2.22])
+    assert timeline(TimelinePoint(t_s=1.0, power_mW=0.0), TimelinePoint(t_s=2.0, power_mW=10.0)).light_off_s() is None
+
+
+def test_times_out_of_order_are_refused():
+    with pytest.raises(SceneError) as err:
+        timeline(TimelinePoint(t_s=1.0, power_mW=0.0), TimelinePoint(t_s=0.5, power_mW=10.0))
+    assert err.value.key == "trap.timeline[1].t_s"
+
+
+def test_schedule_needs_physical_time(tmp_path):
+    from warp_rbc.simulation import Simulation
+
+    scene = scene_from_dict({"trap": {"timeline": [{"t_s": 0.1, "power_mW": 0.0}], "rays_per_beam": 10},
+                             "cell": {"mesh_level": 1}, "solver": {"mode": "iterative"}})
+    with pytest.raises(SceneError) as err:
+        Simulation(scene)
+    assert err.value.key == "trap.timeline"
+    scene = scene_from_dict({"trap": {"rays_per_beam": 10}, "cell": {"mesh_level": 1},
+                             "constraints": {"mode": "trap"}})
+    with pytest.raises(SceneError) as err:
+        Simulation(scene)
+    assert err.value.key == "constraints.mode"
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_single_exponential_fit_returns_tau_within_its_error(seed):
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 1.0, 80)
+    y = 7.1 + 0.4 * np.exp(-t / 0.117) + rng.normal(0.0, 0.002, t.size)
+    fit = fit_relaxation(t, y)
+    assert abs(fit.tau_s[0] - 0.117) < 3 * fit.tau_err_s[0]
+    assert fit.tau_err_s[0] < 0.01 * 0.117
+    assert abs(fit.final_value - 7.1) < 3 * fit.final_value_err
+    json.dumps(fit.to_dict())
+
+
+def test_double_exponential_fit_separates_two_times():
+    t = np.linspace(0.0, 3.0, 300)
+    y = 1.0 + 0.3 * np.exp(-t / 0.05) + 0.2 * np.exp(-t / 0.8)
+    fit = fit_relaxation(t, y, model="double")
+    assert fit.tau_s == pytest.approx([0.05, 0.8], rel=1e-4)
+    assert fit.amplitude == pytest.approx([0.3, 0.2], rel=1e-4)
+
+
+def test_window_below_a_fraction_skips_the_fast_start():
+    # a fast component dominates the start; below 2 % of the initial excursion only the slow one is left
+    t = np.linspace(0.0, 5.0, 500)
+    y = 2.0 * np.exp(-t / 0.05) + 0.1 * np.exp(-t / 1.0)
+    assert fit_relaxation(t, y, below_fraction=0.02).tau_s[0] == pytest.approx(1.0, rel=0.02)
+    with pytest.raises(ValueError):
+        fit_relaxation(t[:3], y[:3])

@@ -1,0 +1,281 @@
+"""Physical dissipation, taken implicitly: Kelvin–Voigt membrane viscosity and the drag of the
+fluids (PHYSICS.md §6).
+
+Viscous force f_v = −τ K₀ v − Γ v, with
+- τ = η_m/μ the retardation time (η_m = ``membrane.viscosity_pN_s_per_um``, μ = Eh/(2(1+ν))) and
+  K₀ the tangent stiffness of the membrane's elastic and bending terms on the rest shape (sparse,
+  by coloured central differences, Curtis–Powell–Reid 1974): the viscous stress mirrors the
+  elastic law (in-plane shear and area rates with the elastic ratio λ/μ, and the bending
+  moment's rate), so every mode of the linearized membrane relaxes with the same τ;
+- Γ the local drag of the fluids, γ_i = 3η A_i/(2R) per vertex (area A_i, equivalent radius R):
+  the medium's sums to the Stokes drag 6πη_medium R of the cell moving as a whole; the cytosol's
+  gets the same share with its rigid-translation part removed (a cell that translates does not
+  shear its content), a rank-3 correction.
+
+The step (the elastic, bending, optical and load forces f explicit, Gauss–Seidel in the viscous
+part):  (M/dt + τK₀ + Γ) v⁺ = M v/dt + f(x) + p g,  x⁺ = x + dt v⁺,  with the numerical mass M
+(the enclosed fluid's × ``solver.mass_scale``; ``overdamped`` takes M = 0) and p the interior
+pressure, the Lagrange multiplier that keeps g·v⁺ = 0 (g = ∂V/∂x) when the volume is conserved.
+Unknowns are the coordinates the pole constraint leaves free. In the floating trap the net
+optical force follows the trap stiffness K_trap (3×3, measured) between retraces and that
+spring is implicit: f_trap = F(x_trace) − K_trap (x̄ − x̄_trace), x̄ the area-weighted centroid.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from .bending import BendingTerm
+from .elastic import LocalAreaTerm, MembraneTerm, SpringTerm
+from .errors import SceneError
+from .integrate import AUTO_SAFETY, Solver
+from .model import Model, State, forces_of
+
+#: time steps per retardation time τ when dt is "auto" (forward Euler on e^(−t/τ): −1 % in τ)
+STEPS_PER_RETARDATION = 50
+#: terms with a local Hessian that the viscous law mirrors (the global area and volume terms are
+#: rank-one couplings of all vertices and carry no viscosity)
+MIRRORED_TERMS = (MembraneTerm, SpringTerm, LocalAreaTerm, BendingTerm)
+#: regularization of the viscous operator, relative to its mean diagonal (rigid modes of a free
+#: cell without drag)
+REGULARIZATION = 1e-10
+
+
+def retardation_time_s(model: Model) -> float:
+    """τ = η_m/μ (s), μ = Eh/(2(1+ν)) the 2D shear modulus (PHYSICS.md §5, §6)."""
+    return model.membrane.viscosity_pN_s_per_um / model.lame_uN_per_m[0]
+
+
+def _color(conflict: sp.csr_matrix, seed: int = 0) -> np.ndarray:
+    """A vertex colouring in which no two vertices joined in ``conflict`` share a colour
+    (Jones–Plassmann rounds: a vertex takes the smallest free colour once every uncoloured
+    neighbour of higher random priority has one)."""
+    n = conflict.shape[0]
+    prio = np.random.default_rng(seed).permutation(n)
+    colors = np.full(n, -1)
+    c = conflict.tocoo()
+    off = c.row != c.col
+    rows, cols = c.row[off], c.col[off]
+    while rows.size:
+        pending = colors < 0
+        blocked = np.zeros(n, dtype=bool)
+        blocked[rows[pending[cols] & (prio[cols] > prio[rows])]] = True
+        ready = np.flatnonzero(pending & ~blocked)
+        slot = np.full(n, -1)
+        slot[ready] = np.arange(len(ready))
+        used = np.zeros((len(ready), colors.max() + 2), dtype=bool)
+        hit = (slot[rows] >= 0) & (colors[cols] >= 0)
+        used[slot[rows[hit]], colors[cols[hit]]] = True
+        colors[ready] = np.argmin(used, axis=1)
+        keep = colors[rows] < 0  # edges of vertices still uncoloured
+        rows, cols = rows[keep], cols[keep]
+    colors[colors < 0] = 0  # vertices with no conflicts left
+    return colors
+    return colors
+
+
+def sparse_stiffness(model: Model, terms, positions_um: np.ndarray | None = None) -> sp.csr_matrix:
+    """K = −∂f/∂x (pN/µm, 3V×3V, symmetrized) of ``terms`` at ``positions_um`` (default: rest).
+
+    Coloured central differences: the Hessian of a term whose energy couples a vertex to its
+    1-ring has the sparsity of the distance-2 vertex graph, so vertices 4 or more edges apart
+    are perturbed together (one colour), 6 × (number of colours) force evaluations in all."""
+    x0 = model.rest_vertices_um if positions_um is None else np.asarray(positions_um, dtype=np.float64)
+    n = model.n_vertices
+    e = model.edges_np
+    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    ring = ((adj + adj.T + sp.identity(n)) > 0).astype(np.float64).tocsr()
+    pattern = ((ring @ ring) > 0).astype(np.float64).tocsr()
+    colors = _color(((pattern @ pattern) > 0).tocsr())
+    st = State(model, x0)
+    h = model.mean_edge_um * (1e-6 if model.precision == "float64" else 1e-3)
+
+    def forces(pos):
+        return forces_of(st, terms, pos)
+
+    p = pattern.tocoo()
+    i, j = p.row, p.col
+    rows, cols, vals = [], [], []
+    for c in range(colors.max() + 1):
+        members = colors == c
+        for d in range(3):
+            du = np.zeros_like(x0)
+            du[members, d] = h
+            kcol = -(forces(x0 + du) - forces(x0 - du)) / (2.0 * h)  # (V, 3): K · δ/h
+            sel = members[j]
+            for a in range(3):
+                rows.append(3 * i[sel] + a)
+                cols.append(3 * j[sel] + d)
+                vals.append(kcol[i[sel], a])
+    k = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(3 * n, 3 * n)).tocsr()
+    return (0.5 * (k + k.T)).tocsr()
+
+
+def free_coordinates(model: Model) -> sp.csr_matrix:
+    """T (3V × n): velocities = T · free coordinates; the six pole vertices of the ``poles``
+    constraint keep one coordinate, along their axis; otherwise T = I."""
+    n = model.n_vertices
+    if model.constraints.mode != "poles":
+        return sp.identity(3 * n, format="csr")
+    pole = np.zeros(n, dtype=bool)
+    pole[model.pole_indices] = True
+    free = np.flatnonzero(~pole)
+    rows = [np.ravel(3 * free[:, None] + np.arange(3))]
+    cols = [np.arange(3 * len(free))]
+    vals = [np.ones(3 * len(free))]
+    for k, (v, axis) in enumerate(zip(model.pole_indices, model.pole_axes)):
+        rows.append(3 * v + np.arange(3))
+        cols.append(np.full(3, 3 * len(free) + k))
+        vals.append(axis)
+    return sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(3 * n, 3 * len(free) + 6)).tocsr()
+
+
+class ViscousSolver(Solver):
+    """The implicit viscous step of the module docstring. ``integrator``: ``"damped"`` (numerical
+    mass) or ``"overdamped"`` (M = 0). ``volume``: the VolumeConstraint whose multiplier the
+    step computes (its own force projection is then off)."""
+
+    physical_time = True
+
+    def __init__(self, model: Model, terms, integrator: str, dt_s: float | str, source: str = "<scene>",
+                 mass_scale: float = 1.0, volume=None, check_limit: bool = True):
+        self.name = integrator
+        self.tau_s = retardation_time_s(model)
+        self.volume = volume
+        if volume is not None:
+            volume.implicit = True
+        n = model.n_vertices
+        self.T = free_coordinates(model)
+        mirrored = [t for t in terms if isinstance(t, MIRRORED_TERMS)]
+        self.K0 = sparse_stiffness(model, mirrored) if self.tau_s > 0 else sp.csr_matrix((3 * n, 3 * n))
+        area = model.vertex_area0_np
+        w = area / area.sum()
+        per = 1.5e-3 * area / model.equivalent_radius_um  # γ_i per mPa·s (pN·s/µm)
+        self.drag_medium_pN_s_per_um = float(per.sum() * model.medium_viscosity_mPa_s)
+        self.drag_cytosol_pN_s_per_um = float(per.sum() * model.cell_viscosity_mPa_s)
+        gamma = np.repeat(per * (model.medium_viscosity_mPa_s + model.cell_viscosity_mPa_s), 3)
+        self.mass = np.repeat(model.mass_np * float(mass_scale), 3) if integrator == "damped" else np.zeros(3 * n)
+        self.mass_scale = float(mass_scale) if integrator == "damped" else 0.0
+        self.C = (self.tau_s * self.K0 + sp.diags(gamma)).tocsr()
+        self.U = self.T.T @ sp.csr_matrix(
+            (np.tile(w, 3), (np.ravel(3 * np.arange(n)[None, :] + np.arange(3)[:, None]), np.repeat(np.arange(3), n))),
+            shape=(3 * n, 3)).toarray()
+        self.trap_stiffness_pN_per_um = np.zeros((3, 3))
+        self.trap_center_um: np.ndarray | None = None
+        self._w = w
+        #: constraints whose velocity projection follows the solve (the rigid-motion removal of "free")
+        self.post_constraints: list = []
+        self._terms = list(terms)
+        self._dt = None
+        self._factor(None)
+        limit = self._stability_limit(model)
+        if dt_s == "auto":
+            dt = AUTO_SAFETY * limit
+            if self.tau_s > 0:
+                dt = min(dt, self.tau_s / STEPS_PER_RETARDATION)
+        else:
+            dt = float(dt_s)
+            if check_limit and dt > limit:
+                raise SceneError(source, "solver.dt_s", f"{dt:.4g} s is above the stability limit {limit:.4g} s of the "
+                                 f"implicit-viscosity {integrator} step on this mesh", f'dt_s <= {limit:.4g} or "auto"')
+        super().__init__(model, dt, limit)
+        self._factor(dt)
+
+    # ---- the linear algebra
+    def _factor(self, dt: float | None) -> None:
+        """Factor A₀ = Tᵀ(M/dt + C)T (+ a tiny multiple of I) and the rank-3 translation terms."""
+        a = self.C + (sp.diags(self.mass / dt) if dt else 0)
+        a_r = (self.T.T @ a @ self.T).tocsc()
+        reg = REGULARIZATION * float(np.abs(a_r.diagonal()).mean())
+        self._lu = splu((a_r + reg * sp.identity(a_r.shape[0], format="csc")).tocsc())
+        self._dt = dt
+        self._Z = self._lu.solve(self.U)
+        self._update_rank3()
+
+    def _update_rank3(self) -> None:
+        """S = dt·K_trap − γ_cytosol·I (3×3): the implicit trap spring and the cytosol's translation part."""
+        k = 0.5 * (self.trap_stiffness_pN_per_um + self.trap_stiffness_pN_per_um.T)
+        lam, vec = np.linalg.eigh(k)
+        k_psd = (vec * np.maximum(lam, 0.0)) @ vec.T
+        self._S = (self._dt or 0.0) * k_psd - self.drag_cytosol_pN_s_per_um * np.eye(3)
+        self._Y = np.linalg.inv(np.eye(3) + self._S @ (self.U.T @ self._Z))
+
+    def _solve(self, b: np.ndarray) -> np.ndarray:
+        """(A₀ + U S Uᵀ)⁻¹ b by Sherman–Morrison–Woodbury."""
+        y = self._lu.solve(b)
+        return y - self._Z @ (self._Y @ (self._S @ (self.U.T @ y)))
+
+    def _stability_limit(self, model: Model, iterations: int = 60) -> float:
+        """2/λ_max of A⁻¹K (massless A, K the tangent stiffness of all terms on the rest shape),
+        by power iteration on finite-difference products K·u: the explicit forces' limit."""
+        x0 = model.rest_vertices_um
+        st = State(model, x0)
+        eps = model.mean_edge_um * (1e-6 if model.precision == "float64" else 1e-3)
+
+        def ku(u_r):
+            du = (self.T @ u_r).reshape(-1, 3)
+            fp, fm = (forces_of(st, self._terms, x0 + sgn * eps * du).ravel() for sgn in (1.0, -1.0))
+            return -self.T.T @ (fp - fm) / (2.0 * eps)
+
+        a_r = self.T.T @ self.C @ self.T
+        u = np.random.default_rng(0).standard_normal(self.T.shape[1])
+        lam = 0.0
+        for _ in range(iterations):
+            u /= np.abs(u).max()
+            k = ku(u)
+            lam = max(lam, float(u @ k) / max(float(u @ (a_r @ u)), 1e-300))
+            u = self._solve(k)
+            if not np.any(u):
+                break
+        return 2.0 / max(lam, 1e-300)
+
+    # ---- the floating trap
+    def set_trap(self, stiffness_pN_per_um: np.ndarray) -> None:
+        self.trap_stiffness_pN_per_um = np.asarray(stiffness_pN_per_um, dtype=np.float64)
+        self._update_rank3()
+
+    def centroid_um(self, x: np.ndarray) -> np.ndarray:
+        """Area-weighted vertex centroid x̄ (µm): the translation the trap spring acts on."""
+        return self._w @ x
+
+    # ---- a step
+    def step(self, state: State) -> None:
+        m = self.model
+        dt = self.dt0_s
+        f = state.forces_pN()
+        x = state.vertices_um()
+        if self.trap_center_um is not None:
+            f = f - self._w[:, None] * (self.trap_stiffness_pN_per_um @ (self.centroid_um(x) - self.trap_center_um))
+        rhs = f.ravel()
+        if self.mass_scale > 0:
+            rhs = rhs + self.mass / dt * state.v.numpy().astype(np.float64).ravel()
+        v_r = self._solve(self.T.T @ rhs)
+        if self.volume is not None:
+            g = self.volume.gradient_um2(state)
+            g_r = self.T.T @ g.ravel()
+            y_g = self._solve(g_r)
+            p = -float(g_r @ v_r) / float(g_r @ y_g)
+            v_r = v_r + p * y_g
+            f = f + p * g
+            self.volume.set_pressure(state, p)
+        state.f.assign(f.astype(m.np_dtype))  # the force the step balanced (residual: with pressure and trap spring)
+        v = (self.T @ v_r).reshape(-1, 3)
+        state.v.assign(v.astype(m.np_dtype))
+        if self.post_constraints:
+            for c in self.post_constraints:
+                c.project_force(state)
+            v = state.v.numpy().astype(np.float64)
+        state.set_positions(x + dt * v)
+        state.step += 1
+        state.time_s += dt
+
+    def describe(self) -> dict:
+        return {"name": self.name, "dt_s": self.dt0_s, "stability_limit_s": self.limit_s,
+                "viscosity": "Kelvin-Voigt, implicit", "retardation_time_s": self.tau_s,
+                "mass_scale": self.mass_scale, "drag_medium_pN_s_per_um": self.drag_medium_pN_s_per_um,
+                "drag_cytosol_pN_s_per_um": self.drag_cytosol_pN_s_per_um,
+                "stiffness_nonzeros": int(self.K0.nnz)}
