@@ -98,3 +98,33 @@ def test_floating_cell_in_the_dual_trap_does_not_turn():
     angle = np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))
     print(f"rotation {angle:.2e} rad after {s['sim_time_s']:.2f} s")
     assert angle < 1e-3
+
+
+@pytest.mark.slow
+def test_a_moving_trap_drags_the_cell_against_the_stokes_drag():
+    # the trap's centre moves at u = 2.5 µm/s: in steady state (after 8 γ/k_x) the cell lags where
+    # the trap's lateral force on it — the exact sphere's, by the NumPy reference tracer — equals
+    # the Stokes drag γu, γ = 6πη_medium R (the cytosol moves with the cell and adds nothing)
+    u_um_per_s, t_hold, t_ramp = 2.5, 0.2, 0.4
+    d = stiff_sphere_scene().to_dict()
+    d.pop("beams")
+    # two coincident beams of half the power (x and y polarized) on a trap that moves along x
+    d["trap"] = {"separation_um": 0.0, "power_mW": POWER_MW / 2, "rays_per_beam": 3000,
+                 "timeline": [{"t_s": t_hold}, {"t_s": t_hold + t_ramp, "center_um": [u_um_per_s * t_ramp, 0.0, 0.0],
+                                                "interpolation": "linear"}]}
+    # the beams follow the ramp at every step (a staircase of dt = 1 ms: the cell trails the
+    # continuous ramp by ≈ u·dt/2, 1 % of the lag)
+    d["solver"].update({"dt_s": 1e-3, "retrace_every": 1})
+    d["solver"]["max_steps"] = int(round((t_hold + t_ramp) / d["solver"]["dt_s"]))
+    sim = Simulation(scene_from_dict(d))
+    s = sim.run(quiet=True).summary
+    assert s["sim_time_s"] == pytest.approx(t_hold + t_ramp, rel=1e-9)
+    lag = -s["trap"]["offset_from_focus_um"][0]
+    gamma = 6 * np.pi * 1.0e-3 * RHO  # pN·s/µm
+    rays = sim.optics.tracer.rays  # those of the final focus
+    center = np.array(s["trap"]["center_um"])
+
+    f, _, _, _ = reference_trace(sphere_intersector(center, RHO), rays.origins_um, rays.directions, rays.efields,
+                                 rays.power_mW, N1, N2)
+    assert lag > 0.05
+    assert f.sum(axis=0)[0] == pytest.approx(gamma * u_um_per_s, rel=0.05)

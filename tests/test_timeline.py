@@ -23,18 +23,35 @@ def test_step_and_linear_schedules():
     tl = timeline(TimelinePoint(t_s=0.5, separation_um=2.54),
                   TimelinePoint(t_s=1.5, separation_um=6.34, interpolation="linear"),
                   TimelinePoint(t_s=2.0, power_mW=0.0))
-    assert tl.values_at(0.0) == (5.07, 89.0)
-    assert tl.values_at(0.4999) == (5.07, 89.0)
-    assert tl.values_at(0.5) == (2.54, 89.0)                       # a step at its time
-    assert tl.values_at(1.0) == pytest.approx((0.5 * (2.54 + 6.34), 89.0))  # half-way up the ramp
-    assert tl.values_at(1.75) == pytest.approx((6.34, 89.0))        # unset power held
-    assert tl.values_at(99.0) == pytest.approx((6.34, 0.0))         # holds after the last point
+    at = [tl.values_at(t)[:2] for t in (0.0, 0.4999, 0.5, 1.0, 1.75, 99.0)]
+    assert at[0] == (5.07, 89.0) and at[1] == (5.07, 89.0)
+    assert at[2] == (2.54, 89.0)                                    # a step at its time
+    assert at[3] == pytest.approx((0.5 * (2.54 + 6.34), 89.0))     # half-way up the ramp
+    assert at[4] == pytest.approx((6.34, 89.0))                     # unset power held
+    assert at[5] == pytest.approx((6.34, 0.0))                      # holds after the last point
+    assert tl.values_at(99.0)[2] == (0.0, 0.0, 0.0)
     assert tl.next_knot_s(0.5) == 1.5 and tl.next_knot_s(2.0) is None
     assert tl.ramping(1.0) and not tl.ramping(1.75)
     assert tl.light_off_s() == 2.0
     beams = tl.beams_at(1.0)
     assert [b.focus_um[0] for b in beams] == pytest.approx([-2.22, 2.22])
     assert timeline(TimelinePoint(t_s=1.0, power_mW=0.0), TimelinePoint(t_s=2.0, power_mW=10.0)).light_off_s() is None
+
+
+def test_the_trap_centre_moves_with_the_schedule():
+    tl = timeline(TimelinePoint(t_s=1.0, center_um=(2.0, 0.0, 0.0), interpolation="linear"),
+                  TimelinePoint(t_s=2.0, center_um=(2.0, 1.0, 0.0)))
+    assert tl.values_at(0.25)[2] == pytest.approx((0.5, 0.0, 0.0))
+    assert tl.values_at(1.5)[2] == (2.0, 0.0, 0.0) and tl.values_at(2.0)[2] == (2.0, 1.0, 0.0)
+    beams = tl.beams_at(0.5)
+    assert [b.focus_um for b in beams] == [pytest.approx((1.0 - 2.535, 0.0, 0.0)), pytest.approx((1.0 + 2.535, 0.0, 0.0))]
+    scene = scene_from_dict({"trap": {"center_um": [0.0, 0.0, 1.0],
+                                      "timeline": [{"t_s": 1.0, "center_um": [1.0, 0.0, 1.0]}]}})
+    assert scene.trap.timeline[0].center_um == (1.0, 0.0, 1.0)
+    assert [b.focus_um[2] for b in scene.beams] == [1.0, 1.0]
+    with pytest.raises(SceneError) as err:
+        scene_from_dict({"trap": {"timeline": [{"t_s": 1.0, "center_um": [1.0, 0.0]}]}})
+    assert err.value.key == "trap.timeline[0].center_um"
 
 
 def test_times_out_of_order_are_refused():

@@ -90,14 +90,16 @@ class TimelinePoint:
     t_s: float = _spec(0.0, **NONNEG)
     separation_um: float | None = _spec(None, **NONNEG)
     power_mW: float | None = _spec(None, **NONNEG)
+    center_um: Vec3 | None = _spec(None)  # midpoint of the foci: moves the trap
     interpolation: str = _spec("step", choices=("step", "linear"))
 
 
 @dataclass(frozen=True)
 class TrapSpec:
-    """The paper's dual trap: two beams along +z with foci at (±separation/2, 0, 0)."""
+    """The paper's dual trap: two beams along +z with foci at center ± (separation/2, 0, 0)."""
 
     separation_um: float = _spec(5.07, **NONNEG)
+    center_um: Vec3 = _spec((0.0, 0.0, 0.0))
     power_mW: float = _spec(89.0, **NONNEG)
     NA: float = _spec(1.25, **POS)
     wavelength_nm: float = _spec(1064.0, **POS)
@@ -244,18 +246,21 @@ def _plain(value):
     return value
 
 
-def beams_of_trap(trap: TrapSpec, separation_um: float | None = None, power_mW: float | None = None) -> tuple[BeamSpec, ...]:
-    """The paper's two beams: foci at (∓D/2, 0, 0), along +z, polarizations [beam at −D/2, beam at +D/2]."""
+def beams_of_trap(trap: TrapSpec, separation_um: float | None = None, power_mW: float | None = None,
+                  center_um=None) -> tuple[BeamSpec, ...]:
+    """The paper's two beams: foci at c ∓ (D/2, 0, 0) (c = ``trap.center_um``), along +z,
+    polarizations [beam at −D/2, beam at +D/2]."""
     d = trap.separation_um if separation_um is None else separation_um
     p = trap.power_mW if power_mW is None else power_mW
+    cx, cy, cz = trap.center_um if center_um is None else (float(v) for v in center_um)
     common = dict(
         direction=(0.0, 0.0, 1.0), power_mW=p, NA=trap.NA, wavelength_nm=trap.wavelength_nm,
         fill_factor=trap.fill_factor, aperture_mapping=trap.aperture_mapping, rays=trap.rays_per_beam,
         jitter=trap.jitter,
     )
     return (
-        BeamSpec(focus_um=(-d / 2, 0.0, 0.0), polarization=trap.polarizations[0], seed=trap.seed, **common),
-        BeamSpec(focus_um=(d / 2, 0.0, 0.0), polarization=trap.polarizations[1], seed=trap.seed + 1, **common),
+        BeamSpec(focus_um=(cx - d / 2, cy, cz), polarization=trap.polarizations[0], seed=trap.seed, **common),
+        BeamSpec(focus_um=(cx + d / 2, cy, cz), polarization=trap.polarizations[1], seed=trap.seed + 1, **common),
     )
 
 
@@ -395,7 +400,7 @@ def _coerce(value, hint, meta, source, key):
     if isinstance(value, str) and value in tokens:
         return value
     args = typing.get_args(hint)
-    if hint == Vec3:
+    if hint == Vec3 or Vec3 in args:
         ok = isinstance(value, list) and len(value) == 3 and all(
             isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in value)
         if not ok:

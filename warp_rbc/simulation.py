@@ -363,13 +363,14 @@ class Simulation:
 
     def _follow_timeline(self, state: State) -> bool:
         """Set the beams the schedule gives at the state's time; True when they changed (a
-        floating cell's trap stiffness is then measured anew)."""
+        floating cell's trap stiffness is measured anew when the separation or power changed)."""
         values = self.timeline.values_at(state.time_s + 1e-6 * self.solver.dt0_s)
         if values == self._beam_values:
             return False
+        reshaped = self._beam_values is None or values[:2] != self._beam_values[:2]
         self._beam_values = values
         self.optics.set_beams(self.timeline.beams_at(state.time_s + 1e-6 * self.solver.dt0_s))
-        if self.floating:
+        if self.floating and reshaped:  # a trap that only moves keeps its stiffness
             self._measure_trap(state.vertices_um())
         return True
 

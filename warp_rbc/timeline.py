@@ -1,5 +1,5 @@
-"""Beam schedules: ``[[trap.timeline]]`` points (DESIGN.md) turned into the trap's separation and
-power at any time. A point's ``interpolation`` says how its values are reached from the previous
+"""Beam schedules: ``[[trap.timeline]]`` points (DESIGN.md) turned into the trap's separation,
+power and centre (the midpoint of the foci) at any time. A point's ``interpolation`` says how its values are reached from the previous
 point: ``"step"`` (at its time) or ``"linear"`` (a ramp over the interval); unset quantities hold
 their previous value, and everything holds after the last point. Power 0 switches the light off."""
 
@@ -12,27 +12,30 @@ import numpy as np
 from .errors import SceneError
 from .scene import BeamSpec, TrapSpec, beams_of_trap
 
-QUANTITIES = ("separation_um", "power_mW")
+QUANTITIES = ("separation_um", "power_mW", "center_um")
 
 
 @dataclass(frozen=True)
 class BeamTimeline:
-    """Knots (t_s, separation_um, power_mW, linear) from t = 0 (the [trap] values) on."""
+    """Knots (t_s, separation_um, power_mW, center_um, linear) from t = 0 (the [trap] values) on."""
 
     trap: TrapSpec
     times_s: np.ndarray
-    values: np.ndarray  # (K, 2): separation_um, power_mW reached at each knot
+    values: np.ndarray  # (K, 5): separation_um, power_mW, centre x, y, z (µm) reached at each knot
     linear: np.ndarray  # (K,) bool: the interval ending at knot k is a ramp
 
     @classmethod
     def of_trap(cls, trap: TrapSpec, source: str = "<scene>") -> BeamTimeline:
-        times, values, linear = [0.0], [[trap.separation_um, trap.power_mW]], [False]
+        times, values, linear = [0.0], [[trap.separation_um, trap.power_mW, *trap.center_um]], [False]
         for i, p in enumerate(trap.timeline):
             if p.t_s < times[-1]:
                 raise SceneError(source, f"trap.timeline[{i}].t_s", f"{p.t_s} s comes before the previous point "
                                  f"({times[-1]} s)", "times in increasing order")
             prev = values[-1]
-            values.append([prev[k] if getattr(p, q) is None else float(getattr(p, q)) for k, q in enumerate(QUANTITIES)])
+            sep = prev[0] if p.separation_um is None else p.separation_um
+            power = prev[1] if p.power_mW is None else p.power_mW
+            center = prev[2:] if p.center_um is None else list(p.center_um)
+            values.append([sep, power, *center])
             times.append(float(p.t_s))
             linear.append(p.interpolation == "linear")
         return cls(trap, np.array(times), np.array(values, dtype=np.float64), np.array(linear))
@@ -42,20 +45,24 @@ class BeamTimeline:
         """Time of the last point: the schedule holds from then on."""
         return float(self.times_s[-1])
 
-    def values_at(self, t_s: float) -> tuple[float, float]:
-        """(separation_um, power_mW) at ``t_s``."""
+    def _row(self, t_s: float) -> np.ndarray:
         k = int(np.searchsorted(self.times_s, t_s, side="right"))  # knots at or before t: 0..k-1
         if k >= len(self.times_s):
-            return tuple(self.values[-1])
+            return self.values[-1]
         if self.linear[k]:
             t0, t1 = self.times_s[k - 1], self.times_s[k]
             a = (t_s - t0) / (t1 - t0) if t1 > t0 else 1.0
-            return tuple((1.0 - a) * self.values[k - 1] + a * self.values[k])
-        return tuple(self.values[k - 1])
+            return (1.0 - a) * self.values[k - 1] + a * self.values[k]
+        return self.values[k - 1]
+
+    def values_at(self, t_s: float) -> tuple[float, float, tuple[float, float, float]]:
+        """(separation_um, power_mW, center_um) at ``t_s``."""
+        row = self._row(t_s)
+        return float(row[0]), float(row[1]), tuple(float(v) for v in row[2:])
 
     def beams_at(self, t_s: float) -> tuple[BeamSpec, ...]:
-        sep, power = self.values_at(t_s)
-        return beams_of_trap(self.trap, separation_um=sep, power_mW=power)
+        sep, power, center = self.values_at(t_s)
+        return beams_of_trap(self.trap, separation_um=sep, power_mW=power, center_um=center)
 
     def next_knot_s(self, t_s: float) -> float | None:
         """The first knot after ``t_s`` (None after the last)."""
