@@ -32,7 +32,11 @@ def test_shipped_scene_runs_as_is(tmp_path, name):
     assert main(["run", str(ROOT / "scenes" / f"{name}.toml"), "--out", str(out), "--quiet"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert all(k in summary for k in SUMMARY_KEYS)
-    assert summary["converged"] is True
+    duration = summary["scene"]["solver"]["duration_s"]
+    if duration > 0:  # a time-resolved study of a set length
+        assert summary["sim_time_s"] == pytest.approx(duration, abs=summary["dt_s"])
+    else:
+        assert summary["converged"] is True
     if summary["scene"]["volume"]["mode"] == "conserved":
         assert abs(summary["volume_change_rel"]) < 1e-6
     assert (out / "history.csv").read_text().startswith(HISTORY_HEADER)

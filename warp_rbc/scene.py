@@ -153,6 +153,7 @@ class SolverSpec:
     dt_s: float | str = _spec("auto", check=_positive, allowed='a number > 0 or "auto"', tokens=("auto",))
     mass_scale: float = _spec(1.0, **POS)  # numerical mass / enclosed fluid's, with membrane viscosity
     net_force_tolerance: float = _spec(1e-5, **POS)  # floating cell: |net optical force| / (n_medium ΣP/c)
+    duration_s: float = _spec(0.0, **NONNEG)  # physical time: stop at this time (0: when settled)
 
 
 @dataclass(frozen=True)

@@ -443,6 +443,8 @@ class Simulation:
             self._record(x, res, energy)
 
         budget = sv.max_steps - state.step if max_steps is None else min(max_steps, sv.max_steps - state.step)
+        if sv.duration_s > 0 and self.physical_time:  # a time-resolved study of a set length
+            budget = min(budget, max(0, int(round((sv.duration_s - state.time_s) / self.solver.dt0_s))))
         return stepper.relax(state, budget, sv.force_tolerance, sv.shape_tolerance, on_check=on_check,
                              retrace=retrace, chunk=chunk)
 

@@ -262,7 +262,10 @@ class ViscousSolver(Solver):
             v_r = v_r + p * y_g
             f = f + p * g
             self.volume.set_pressure(state, p)
-        state.f.assign(f.astype(m.np_dtype))  # the force the step balanced (residual: with pressure and trap spring)
+        # the force the step balanced (the residual): with pressure and trap spring, in the free
+        # coordinates (T has orthonormal columns: the poles' reactions across their axes drop out)
+        f = (self.T @ (self.T.T @ f.ravel())).reshape(-1, 3)
+        state.f.assign(f.astype(m.np_dtype))
         v = (self.T @ v_r).reshape(-1, 3)
         state.v.assign(v.astype(m.np_dtype))
         if self.post_constraints:
