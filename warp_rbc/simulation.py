@@ -30,7 +30,7 @@ from .loads import PointLoadTerm, TractionLoadTerm, build_load_terms
 from .model import Model, State, Term, counting_launches, launches_by_term
 from .optics import PN_PER_MW, OpticalTerm
 from .recorder import HISTORY_COLUMNS, Recorder  # noqa: F401 (HISTORY_COLUMNS: the history contract)
-from .scene import Scene
+from .scene import Scene, beams_of_trap
 from .timeline import BeamTimeline
 from .viscous import ViscousSolver
 from .volume import VolumeConstraint, VolumePenaltyTerm, build_volume
@@ -361,15 +361,19 @@ class Simulation:
         if self.floating:
             self.solver.trap_center_um = self.solver.centroid_um(x)
 
+    def _schedule_time_s(self, state: State) -> float:
+        """The state's time nudged past round-off, so that a knot reached by stepping counts as passed."""
+        return state.time_s + 1e-6 * self.solver.dt0_s
+
     def _follow_timeline(self, state: State) -> bool:
         """Set the beams the schedule gives at the state's time; True when they changed (a
         floating cell's trap stiffness is measured anew when the separation or power changed)."""
-        values = self.timeline.values_at(state.time_s + 1e-6 * self.solver.dt0_s)
+        values = self.timeline.values_at(self._schedule_time_s(state))
         if values == self._beam_values:
             return False
         reshaped = self._beam_values is None or values[:2] != self._beam_values[:2]
         self._beam_values = values
-        self.optics.set_beams(self.timeline.beams_at(state.time_s + 1e-6 * self.solver.dt0_s))
+        self.optics.set_beams(beams_of_trap(self.scene.trap, *values))
         if self.floating and reshaped:  # a trap that only moves keeps its stiffness
             self._measure_trap(state.vertices_um())
         return True
@@ -430,11 +434,11 @@ class Simulation:
                     last["x"], last["step"] = x, st.step
                 if changed:
                     self._record(x, stepper.residual(st), stepper.elastic_energy(st), force=True)
-                return due or (timeline is not None and st.time_s < timeline.end_s - 1e-6 * self.solver.dt0_s)
+                return due or (timeline is not None and self._schedule_time_s(st) < timeline.end_s)
 
             if timeline is not None:
                 def chunk(st):
-                    t_next = timeline.next_knot_s(st.time_s + 1e-6 * self.solver.dt0_s)
+                    t_next = timeline.next_knot_s(self._schedule_time_s(st))
                     if t_next is None:
                         return stepper.check_every
                     return int(np.ceil((t_next - st.time_s) / self.solver.dt0_s - 1e-6))
