@@ -10,6 +10,8 @@ in separation is the one the paper's iterative loop finds (it does not depend on
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -17,7 +19,7 @@ from reference_stiffness import dense_stiffness
 
 from warp_rbc.geometry import icosphere
 from warp_rbc.model import Model
-from warp_rbc.scene import MembraneSpec, load_scene
+from warp_rbc.scene import MembraneSpec, TimelinePoint, load_scene
 from warp_rbc.simulation import Simulation, build_terms
 from warp_rbc.usd_export import read_points
 from warp_rbc.viscous import _color, sparse_stiffness
@@ -33,10 +35,6 @@ def relaxation_run(tau_s: float, drag: bool = False, out=None, **extra):
         over.update({"medium.viscosity_mPa_s": 0.0, "cell.viscosity_mPa_s": 0.0})
     over.update(extra)
     scene = load_scene("scenes/relaxation.toml", over)
-    from dataclasses import replace
-
-    from warp_rbc.scene import TimelinePoint
-
     scene = replace(scene, trap=replace(scene.trap, timeline=(TimelinePoint(t_s=6 * tau_s, power_mW=0.0),)))
     sim = Simulation(scene)
     return sim, sim.run(out_dir=out, quiet=True)
@@ -138,10 +136,6 @@ def test_run_prints_the_recovery_time(tmp_path, capsys):
 def test_step_in_separation_creeps_monotonically_to_the_iterative_equilibrium():
     over = {**QUICK, "trap.separation_um": 2.54, "solver.max_steps": 4000}
     scene = load_scene("scenes/relaxation.toml", over)
-    from dataclasses import replace
-
-    from warp_rbc.scene import TimelinePoint
-
     scene = replace(scene, trap=replace(scene.trap, timeline=(TimelinePoint(t_s=0.8, separation_um=5.07),)))
     result = Simulation(scene).run(quiet=True)
     h = result.history
