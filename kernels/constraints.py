@@ -29,6 +29,16 @@ def pole_project_vectors(indices: wp.array(dtype=wp.int32), axes: wp.array(dtype
 
 
 @wp.kernel
+def pole_project_field(indices: wp.array(dtype=wp.int32), axes: wp.array(dtype=Any), a: wp.array(dtype=Any)):
+    """Keep only the component of the vector field a along each pole's axis (a constraint gradient
+    restricted to the directions the poles may move in)."""
+    n = wp.tid()
+    i = indices[n]
+    ax = axes[n]
+    a[i] = ax * wp.dot(a[i], ax)
+
+
+@wp.kernel
 def pole_project_positions(indices: wp.array(dtype=wp.int32), axes: wp.array(dtype=Any), center: Any,
                            x: wp.array(dtype=Any), v: wp.array(dtype=Any)):
     """Put each pole back on its axis line through ``center`` and keep its velocity along the axis."""
@@ -125,6 +135,7 @@ def rigid_apply(coef: wp.array(dtype=wp.float64), x: wp.array(dtype=Any), mass: 
 
 
 overload(pole_project_vectors, axes="v[]", f="v[]", v="v[]")
+overload(pole_project_field, axes="v[]", a="v[]")
 overload(pole_project_positions, axes="v[]", center="v", x="v[]", v="v[]")
 overload(rigid_moments, x="v[]", mass="s[]", v="v[]", f="v[]")
 overload(rigid_apply, x="v[]", mass="s[]", v="v[]", f="v[]")

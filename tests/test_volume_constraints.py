@@ -113,6 +113,44 @@ def test_poles_move_only_along_their_axes():
         assert np.linalg.norm(off) < 1e-12
 
 
+def _volume_gradient_um2(x, faces):
+    """∂V/∂x_i = Σ over the faces (i, j, k) at i of (x_j × x_k)/6 (NumPy, independent of the kernels)."""
+    g = np.zeros_like(x)
+    for a, b, c in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+        np.add.at(g, faces[:, a], np.cross(x[faces[:, b]], x[faces[:, c]]) / 6.0)
+    return g
+
+
+@pytest.mark.parametrize("level", [2, 3])
+def test_poles_and_volume_reach_the_constrained_equilibrium(level):
+    # reference: the KKT conditions of the constrained energy minimum — the terms' force is balanced
+    # by one interior pressure along ∂V/∂x and, at the six poles only, reactions across their axes.
+    # An oblique load makes the poles' reactions large; the equilibrium must be reached to 1e-7 of
+    # Eh × edge (the residual used to stall near 1e-5 here when the pressure ignored the poles)
+    m, sp = _stepper(level=level, model="linear", loads=[LoadSpec(kind="cos2", amplitude_Pa=0.5,
+                                                                  axis=(1.0, 0.3, 0.2))])
+    st = State(m)
+    info = sp.relax(st, 4000, 1e-7, 1e-9)
+    assert info.converged, (info.steps, info.residual)
+    st.f.zero_()
+    for t in sp.terms:
+        t.apply(st)
+    f, x = st.forces_pN(), st.vertices_um()
+    g = _volume_gradient_um2(x, m.faces_np)
+    columns = [g.ravel()]  # unknowns: the pressure, then two reactions across each pole's axis
+    for i, axis in zip(m.pole_indices, m.pole_axes):
+        for e in np.linalg.svd(np.asarray(axis, float)[None, :])[2][1:]:
+            col = np.zeros_like(x)
+            col[i] = e
+            columns.append(col.ravel())
+    a = np.stack(columns, axis=1)
+    coef, *_ = np.linalg.lstsq(a, -f.ravel(), rcond=None)
+    left = (f.ravel() + a @ coef).reshape(-1, 3)
+    scale = EH * m.mean_edge_um
+    assert np.abs(coef[1:]).max() > 1e-3 * scale  # the poles do carry a load across their axes
+    assert np.linalg.norm(left, axis=1).max() < 2e-7 * scale, np.linalg.norm(left, axis=1).max() / scale
+
+
 def test_free_mode_removes_net_translation_and_rotation():
     # reference: DESIGN.md `free` — a net point force and torque produce no rigid motion
     load = LoadSpec(kind="point", position_um=(RHO_UM, 0.0, 0.0), force_pN=(0.0, 0.5, 0.3), radius_um=0.5)

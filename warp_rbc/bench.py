@@ -45,9 +45,8 @@ QUIET_OUTPUT = {"output.usd": False, "output.plots": False}
 @dataclass(frozen=True)
 class Size:
     """The values a study tries. ``levels``/``rays``/… are the one-knob sweeps (the base value is
-    added to each); the reference takes the ``reference_*`` values all at once — its shape tolerance;
-    its force tolerance stays the scene's, since the force residual of some models levels off near
-    1e-5 of Eh × edge once the shape has stopped moving (the linear membrane on the poles)."""
+    added to each); the reference takes the ``reference_*`` values all at once — its shape
+    tolerance; its force tolerance stays the scene's."""
 
     name: str
     levels: tuple[int, ...]

@@ -45,6 +45,11 @@ class Constraint:
         for call in self._program(state, "state"):
             call()
 
+    def restrict_cmds(self, field) -> list:
+        """Commands that restrict a per-vertex vector field (another constraint's gradient) to the
+        directions this constraint lets the vertices move in; none for most constraints."""
+        return []
+
     def describe(self) -> dict:
         return {"name": self.name}
 
@@ -61,6 +66,10 @@ class PoleConstraint(Constraint):
                                m.device)]
         return [launch_cmd(K.pole_project_positions, 6, [m.pole_index_array, m.pole_axis_array, m.vec(m.center_um),
                                                          state.x, state.v], m.device)]
+
+    def restrict_cmds(self, field):
+        m = self.model
+        return [launch_cmd(K.pole_project_field, 6, [m.pole_index_array, m.pole_axis_array, field], m.device)]
 
     def describe(self):
         return {"name": self.name, "vertices": [int(i) for i in self.model.pole_indices],

@@ -64,9 +64,13 @@ def build_terms(model: Model, source: str = "<scene>") -> list[Term]:
 
 
 def build_constraint_list(model: Model) -> list[Constraint]:
-    """Volume constraint first (its pressure is computed from the full force), then kinematics."""
+    """Volume constraint first (its pressure is computed from the full force, with its gradient
+    restricted to the kinematics' directions), then the kinematics."""
     _, vol_constraints = build_volume(model)
-    return vol_constraints + build_constraints(model)
+    kinematic = build_constraints(model)
+    for c in vol_constraints:
+        c.others = kinematic
+    return vol_constraints + kinematic
 
 
 @dataclass

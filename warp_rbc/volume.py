@@ -44,6 +44,9 @@ class VolumeConstraint(Constraint):
         self._scratch: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         #: True when an implicit solver computes the multiplier itself (warp_rbc.viscous): no force projection
         self.implicit = False
+        #: the other constraints: the gradient is restricted to the directions they allow (the poles
+        #: slide on their axes), so that the multiplier and the volume step keep to them too
+        self.others: list[Constraint] = []
 
     def _s(self, state) -> _VolumeScratch:
         s = self._scratch.get(state)
@@ -60,6 +63,11 @@ class VolumeConstraint(Constraint):
         s.sums.zero_()
         s.grad.zero_()
         wp.launch(K.volume_gradient, m.n_faces, inputs=[state.x, m.faces, s.sums, s.grad], device=m.device)
+        for call in self._restrict(s):
+            call()
+
+    def _restrict(self, s: _VolumeScratch) -> list:
+        return [cmd for c in self.others for cmd in c.restrict_cmds(s.grad)]
 
     def _record(self, state, which):
         m, s = self.model, self._s(state)
@@ -73,6 +81,7 @@ class VolumeConstraint(Constraint):
                     launch_cmd(K.project_force, n, [s.grad, s.sums, state.f, s.pressure], m.device)]
         return [s.sums.zero_, s.grad.zero_,
                 launch_cmd(K.volume_gradient, m.n_faces, [state.x, m.faces, s.sums, s.grad], m.device),
+                *self._restrict(s),
                 launch_cmd(K.constraint_dots, n, [s.grad, m.inv_mass, state.f, state.v, s.sums], m.device),
                 launch_cmd(K.correct_volume, n, [s.grad, m.inv_mass, s.sums, wp.float64(m.volume0_um3), state.x,
                                                  state.v], m.device)]
@@ -81,7 +90,8 @@ class VolumeConstraint(Constraint):
         return float(self._s(state).pressure.numpy()[0])
 
     def gradient_um2(self, state: State) -> np.ndarray:
-        """g = ∂V/∂x (V, 3) in µm² at the current positions (evaluated after the last step)."""
+        """g = ∂V/∂x (V, 3) in µm² at the current positions (evaluated after the last step),
+        restricted to the directions the other constraints allow."""
         return self._s(state).grad.numpy().astype(np.float64)
 
     def set_pressure(self, state: State, pressure_Pa: float) -> None:
