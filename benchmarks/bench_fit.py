@@ -21,7 +21,8 @@ TRUTH = {"membrane.Eh_uN_per_m": 15.99, "cell.radius_um": 3.554}
 
 
 def main() -> None:
-    import warp_rbc  # noqa: F401
+    import warp_rbc  # noqa: F401  (first: it sets the BLAS threads before numpy loads)
+    import numpy as np
     from warp_rbc.executors import make_runner
     from warp_rbc.fit import fit, synthesize
     from warp_rbc.sweep import PAPER_SEPARATIONS_UM
@@ -42,8 +43,18 @@ def main() -> None:
         t_data = time.perf_counter() - t0
         start = {**base, **{k: v * args.start_factor for k, v in TRUTH.items()}}
         report = fit(SCENE, data, tuple(TRUTH), overrides=start, runner=runner, device=args.device,
-                     compare_analytic=False)
+                     compare_analytic=False, quiet=False)
+    runs = report["runs"]
     print(f"data: 6 iterative runs in {t_data:.1f} s")
+    for warm in (False, True):
+        sel = [r for r in runs if r["warm_start"] == warm]
+        if sel:
+            print(f"{'warm' if warm else 'cold'} runs: {len(sel)}, mean {np.mean([r['wall_time_s'] for r in sel]):.2f} s, "
+                  f"{np.mean([r['steps'] for r in sel]):.0f} steps, {np.mean([r['retraces'] for r in sel]):.1f} traces")
+    for r in runs:
+        if not r["converged"]:
+            print(f"unconverged: pass {r['pass']}, D = {r['separation_um']} µm, {r['params']}, {r['steps']} steps, "
+                  f"{r['retraces']} traces")
     for key, truth in TRUTH.items():
         print(f"{key}: {report['best'][key]:.5f} ± {report['standard_error'][key]:.2g} (truth {truth})")
     print(f"forward runs {report['forward_runs']} ({report['warm_started_runs']} warm-started, "

@@ -13,7 +13,16 @@ import pytest
 from warp_rbc.cli import main
 from warp_rbc.errors import SceneError
 from warp_rbc.executors import make_runner
-from warp_rbc.fit import fit, load_data, synthesize, write_data
+from warp_rbc.fit import (
+    ForwardModel,
+    ForwardTask,
+    _WarmEntry,
+    fit,
+    load_data,
+    run_forward,
+    synthesize,
+    write_data,
+)
 from warp_rbc.sweep import PAPER_SEPARATIONS_UM, plan, run_sweep
 
 SCENE = Path(__file__).resolve().parents[1] / "scenes" / "fit_example.toml"
@@ -66,6 +75,103 @@ def test_nem_set_distinguished_from_normal(normal_fit):
     diff = nem["best"][key] - normal_fit["best"][key]
     combined = np.hypot(nem["standard_error"][key], normal_fit["standard_error"][key])
     assert diff / combined > 3.0, (nem["best"], normal_fit["best"], combined)
+
+
+def test_settled_stop_costs_no_accuracy(normal_data, normal_fit):
+    # reference: the same fit run on to scipy's own tolerances (step_tolerance 0); stopping once the
+    # Gauss–Newton step is below 1 % of the standard errors must land within 5 % of them
+    full = fit(SCENE, normal_data, PARAMS, overrides=_start(NORMAL, 1.4), step_tolerance=0.0)
+    assert "standard errors" in normal_fit["message"] and normal_fit["success"]
+    for key in PARAMS:
+        assert abs(normal_fit["best"][key] - full["best"][key]) < 0.05 * full["standard_error"][key], key
+    assert normal_fit["forward_runs"] < full["forward_runs"]
+
+
+def test_warm_start_extrapolates_linearly_in_the_parameters():
+    # reference: equilibria that depend linearly on the parameters are extrapolated exactly; a lone
+    # equilibrium is scaled by the ratio of the radii (the rest mesh scales with ρ)
+    rng = np.random.default_rng(3)
+    x0, gx = rng.normal(size=(12, 3)), rng.normal(size=(2, 12, 3))
+    model = ForwardModel(str(SCENE), PARAMS, np.array([5.07]), {}, runner=None)
+
+    def shape(v):
+        return x0 + np.tensordot(np.asarray(v) - [16.0, 3.5], gx, axes=1)
+
+    model._warm[5.07] = [_WarmEntry(np.array([16.0, 3.5]), 3.5, shape([16.0, 3.5]))]
+    assert np.allclose(model.start_positions_um(5.07, np.array([17.0, 3.6])), shape([16.0, 3.5]) * 3.6 / 3.5)
+    for v in ([16.16, 3.5], [16.0, 3.535]):
+        model._warm[5.07].append(_WarmEntry(np.array(v), v[1], shape(v)))
+    target = np.array([17.3, 3.41])
+    assert np.allclose(model.start_positions_um(5.07, target), shape(target), atol=1e-10)
+    assert model.start_positions_um(6.34, target) is None
+
+
+def test_iterative_run_started_at_its_own_equilibrium_stays_there():
+    # reference: the cold run's fixed point — traced on it, the equilibrium is the start itself, so a
+    # warm start there must stop after one or two traces at the same major axis (shape tolerance 1e-5)
+    o = {**FAST, "solver.mode": "iterative", "output.usd": False, "output.plots": False}
+    cold = run_forward(ForwardTask(str(SCENE), o))
+    warm = run_forward(ForwardTask(str(SCENE), o, initial_positions_um=cold["vertices_um"]))
+    assert cold["converged"] and warm["converged"] and warm["warm_start"]
+    assert warm["retraces"] <= 2 < cold["retraces"], (warm["retraces"], cold["retraces"])
+    assert warm["steps"] < cold["steps"] / 3
+    assert abs(warm["major_axis_um"] / cold["major_axis_um"] - 1.0) < 3e-5
+
+
+def test_iterative_mode_round_trip_with_warm_starts():
+    # reference: the generating Eh (iterative mode on a level-2 mesh, the fast preset's shape tolerance:
+    # 2000 rays on 320 facets are too coarse a load for 1e-5); noise-free data with σ = 0.05 µm must
+    # come back within 0.5 % from a start 20 % off, every run after the first pass warm-started
+    o = {**FAST, "solver.mode": "iterative", "solver.shape_tolerance": 1e-4}
+    clean = synthesize(SCENE, {"membrane.Eh_uN_per_m": 15.99}, (2.54, 5.07, 6.34), 0.0, overrides=o)
+    data = type(clean)(clean.separation_um, clean.major_axis_um, np.full(3, SIGMA_UM))
+    r = fit(SCENE, data, ("membrane.Eh_uN_per_m",), overrides={**o, "membrane.Eh_uN_per_m": 15.99 * 1.2},
+            compare_analytic=False)
+    assert r["success"] and r["unconverged_runs"] == 0
+    assert abs(r["best"]["membrane.Eh_uN_per_m"] / 15.99 - 1.0) < 5e-3, r["best"]
+    assert r["warm_started_runs"] == r["forward_runs"] - 3  # all but the first pass
+
+
+def test_interrupted_fit_leaves_a_readable_partial_report(tmp_path, normal_data):
+    # an interrupt during the third forward pass: fit.json holds the two passes done, and their best point
+    passes = []
+
+    def runner(fn, items):
+        if len(passes) == 2:
+            raise KeyboardInterrupt
+        passes.append(len(items))
+        return [fn(t) for t in items]
+
+    with pytest.raises(KeyboardInterrupt):
+        fit(SCENE, normal_data, PARAMS, overrides=_start(NORMAL, 1.4), runner=runner, out_dir=tmp_path)
+    import json
+
+    partial = json.loads((tmp_path / "fit.json").read_text())
+    assert partial["partial"] and partial["forward_passes"] == 2 and partial["forward_runs"] == sum(passes)
+    assert len(partial["runs"]) == sum(passes) and set(partial["best_so_far"]) == set(PARAMS)
+    sigma = normal_data.std_um
+    chi2 = {}
+    for r in partial["runs"]:
+        chi2.setdefault(tuple(r["params"].values()), {})[r["separation_um"]] = r["major_axis_um"]
+    best = min(sum(((v[d] - a) / s) ** 2 for d, a, s in zip(normal_data.separation_um, normal_data.major_axis_um,
+                                                           sigma)) for v in chi2.values())
+    assert partial["chi2_so_far"] == pytest.approx(best, rel=1e-12)
+
+
+@pytest.mark.slow
+def test_standard_errors_are_calibrated_over_noise_draws():
+    # reference: for Gaussian noise of the stated σ, (fitted − true)/standard error is a unit normal;
+    # over 30 draws its sample standard deviation is 1 ± 0.13, its mean 0 ± 0.18
+    clean = synthesize(SCENE, NORMAL, PAPER_SEPARATIONS_UM, 0.0, overrides=FAST)
+    pulls = []
+    for seed in range(30):
+        noise = np.random.default_rng(1000 + seed).normal(0.0, SIGMA_UM, clean.n_points)
+        data = type(clean)(clean.separation_um, clean.major_axis_um + noise, np.full(clean.n_points, SIGMA_UM))
+        r = fit(SCENE, data, PARAMS, overrides={**FAST, **NORMAL})
+        pulls.append([(r["best"][k] - v) / r["standard_error"][k] for k, v in NORMAL.items()])
+    pulls = np.array(pulls)
+    assert np.all(np.abs(pulls.mean(axis=0)) < 0.55), pulls.mean(axis=0)
+    assert np.all(np.abs(pulls.std(axis=0, ddof=1) - 1.0) < 0.4), pulls.std(axis=0, ddof=1)
 
 
 def _tiny_sweep(tmp_path, spec, name):

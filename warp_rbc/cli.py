@@ -154,8 +154,8 @@ def cmd_fit(args) -> int:
     out = _out_dir(args, path)
     with make_runner(args.executor) as runner:
         report = fit(path, data, params, overrides=overrides, mode=args.mode, runner=runner, device=args.device,
-                     bounds=_parse_bounds(args.bounds), diff_step=args.diff_step, max_nfev=args.max_nfev,
-                     out_dir=out)
+                     bounds=_parse_bounds(args.bounds), diff_step=args.diff_step, step_tolerance=args.step_tolerance,
+                     max_nfev=args.max_nfev, out_dir=out, quiet=args.quiet)
     if not args.quiet:
         for key in params:
             print(f"{key} = {report['best'][key]:.6g} ± {report['standard_error'][key]:.3g} "
@@ -216,6 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="bounds of a parameter (default: a decade either side of the start); repeatable")
     fitp.add_argument("--diff-step", type=float, default=1e-2,
                       help="finite-difference step relative to the start values (default 1e-2)")
+    fitp.add_argument("--step-tolerance", type=float, default=1e-2,
+                      help="stop when the next Gauss-Newton step is below this many standard errors (default 1e-2; "
+                           "0: only the least-squares tolerances)")
     fitp.add_argument("--max-nfev", type=int, default=None, help="limit on least-squares evaluations")
     fitp.add_argument("--executor", default="local", help=EXECUTOR_HELP + " (default local: all cores)")
     bench = sub.add_parser("bench", help="speed against accuracy: error vs wall time of each knob; bench.csv/json/png")

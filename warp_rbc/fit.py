@@ -8,15 +8,19 @@ region reflective, bounds) on residuals (model − data)/σ; with a ``std_um`` c
 taken as absolute, without one σ = 1 and the covariance is scaled by the reduced χ². Standard
 errors and correlations come from the Jacobian at the optimum, cov = (JᵀJ)⁻¹.
 
-Speed: the separations of one forward pass are independent runs that a runner (executors.py) maps
-over processes or a Dask cluster; in the modes that relax a mesh (static, iterative, dynamic) each
-run starts from the nearest equilibrium already found at its separation (positions scaled by the
-ratio of the radii when ρ changed)."""
+Speed: the runs of one forward pass (all separations, and in a Jacobian pass every parameter's
+shifted point as well) are independent and a runner (executors.py) maps them over processes or a
+Dask cluster. In the modes that relax a mesh (static, iterative, dynamic) each run starts from the
+equilibria already found at its separation — extrapolated linearly in the parameters once a
+Jacobian pass has spanned them — and an iterative run traces its first load on that start. The
+fit stops when the next Gauss–Newton step is below ``step_tolerance`` (1 %) of every standard
+error: past that only the forward model's own noise (its shape tolerance) is being fitted."""
 
 from __future__ import annotations
 
 import csv
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +42,10 @@ MODES = ("analytic", "static", "iterative", "dynamic")
 DEFAULT_DIFF_STEP = 1e-2
 # relative tolerance on the parameters: far below any standard error a curve of a few points gives
 DEFAULT_XTOL = 1e-5
+# the fit ends when the next Gauss–Newton step is below this fraction of every standard error
+DEFAULT_STEP_TOLERANCE = 1e-2
+# what fit.json records of each forward run
+RUN_RECORD_KEYS = ("major_axis_um", "converged", "warm_start", "steps", "retraces", "wall_time_s")
 # outputs the per-point runs of a fit need not write
 QUIET_OUTPUT = {"output.usd": False, "output.plots": False}
 
@@ -170,7 +178,7 @@ class _WarmEntry:
 @dataclass
 class ForwardModel:
     """Major axis (µm) at the given separations as a function of the fitted parameters: one
-    runner call (one forward pass) per evaluation, warm starts kept per separation."""
+    runner call (one forward pass) per batch of parameter points, warm starts kept per separation."""
 
     scene_path: str
     params: tuple[str, ...]
@@ -179,13 +187,27 @@ class ForwardModel:
     runner: Callable
     device: str = "cpu"
     warm_start: bool = True
-    n_runs: int = 0
     n_passes: int = 0
-    n_warm: int = 0
-    run_wall_time_s: float = 0.0
-    unconverged: int = 0
+    runs: list = field(default_factory=list)  # one record per forward run, in order
+    on_pass: Callable | None = None  # called with the model after each pass
     _warm: dict = field(default_factory=dict)
     _memo: dict = field(default_factory=dict)
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.runs)
+
+    @property
+    def n_warm(self) -> int:
+        return sum(r["warm_start"] for r in self.runs)
+
+    @property
+    def unconverged(self) -> int:
+        return sum(not r["converged"] for r in self.runs)
+
+    @property
+    def run_wall_time_s(self) -> float:
+        return float(sum(r["wall_time_s"] for r in self.runs))
 
     def overrides(self, values: Sequence[float], separation_um: float, mode: str | None = None) -> dict[str, Any]:
         o = dict(self.base_overrides)
@@ -201,39 +223,57 @@ class ForwardModel:
             return float(values[self.params.index("cell.radius_um")])
         return float(self.base_overrides.get("cell.radius_um", 0.0) or 0.0)
 
-    def _nearest(self, d: float, values: np.ndarray) -> np.ndarray | None:
+    def start_positions_um(self, d: float, values: np.ndarray) -> np.ndarray | None:
+        """The shape to start the run at (d, values) from: the equilibria already found at d,
+        extrapolated linearly in the parameters when they span all of them (a finite-difference
+        pass does), else the nearest one scaled by the ratio of the radii; None without any."""
         entries = self._warm.get(d)
         if not self.warm_start or not entries:
             return None
         scale = np.maximum(np.abs(values), 1e-300)
-        best = min(entries, key=lambda e: float(np.sum(((e.values - values) / scale) ** 2)))
+        ranked = sorted(entries, key=lambda e: float(np.sum(((e.values - values) / scale) ** 2)))
+        near, others = ranked[0], ranked[1:2 * len(values) + 1]
+        if len(others) >= len(values):
+            du = np.array([(e.values - near.values) / scale for e in others])
+            sv = np.linalg.svd(du, compute_uv=False)
+            if sv[-1] > 1e-3 * sv[0]:
+                dx = np.array([(e.vertices_um - near.vertices_um).ravel() for e in others])
+                gradient, *_ = np.linalg.lstsq(du, dx, rcond=None)
+                return near.vertices_um + (((values - near.values) / scale) @ gradient).reshape(-1, 3)
         r_new = self._radius(values)
-        ratio = r_new / best.radius_um if best.radius_um > 0 and r_new > 0 else 1.0
-        return best.vertices_um * ratio  # the cell centre is at the origin: scaling keeps it there
+        ratio = r_new / near.radius_um if near.radius_um > 0 and r_new > 0 else 1.0
+        return near.vertices_um * ratio  # the cell centre is at the origin: scaling keeps it there
+
+    def evaluate(self, points: Sequence[Sequence[float]], mode: str | None = None) -> np.ndarray:
+        """Major axes (µm), points × separations; the points not evaluated before run in one
+        runner call, each from the equilibria known before it (``mode`` given: cold, not kept)."""
+        points = [np.asarray(v, dtype=float) for v in points]
+        keys = [(tuple(v.tolist()), mode) for v in points]
+        todo = list(dict.fromkeys(k for k in keys if k not in self._memo))
+        if todo:
+            jobs = [(np.asarray(k[0]), float(d)) for k in todo for d in self.separations_um]
+            tasks = [ForwardTask(self.scene_path, self.overrides(v, d, mode), self.device,
+                                 None if mode is not None else self.start_positions_um(d, v)) for v, d in jobs]
+            results = self.runner(run_forward, tasks)
+            self.n_passes += 1
+            rows = np.empty((len(todo), len(self.separations_um)))
+            for j, ((v, d), r) in enumerate(zip(jobs, results)):
+                rows.flat[j] = r["major_axis_um"]
+                self.runs.append({"pass": self.n_passes, "separation_um": d, "mode": r["mode"],
+                                  "params": dict(zip(self.params, v.tolist())),
+                                  **{k: r[k] for k in RUN_RECORD_KEYS}})
+                if mode is None and self.warm_start and r["vertices_um"] is not None:
+                    entries = self._warm.setdefault(d, [])
+                    entries.append(_WarmEntry(v, self._radius(v), r["vertices_um"]))
+                    del entries[:-8]  # the most recent few are the near ones
+            for k, row in zip(todo, rows):
+                self._memo[k] = row
+            if self.on_pass is not None:
+                self.on_pass(self)
+        return np.array([self._memo[k] for k in keys])
 
     def __call__(self, values: Sequence[float], mode: str | None = None) -> np.ndarray:
-        values = np.asarray(values, dtype=float)
-        memo_key = (tuple(values.tolist()), mode)
-        if memo_key in self._memo:  # least_squares has evaluated its optimum already
-            return self._memo[memo_key].copy()
-        tasks = [ForwardTask(self.scene_path, self.overrides(values, d, mode), self.device,
-                             None if mode is not None else self._nearest(float(d), values))
-                 for d in self.separations_um]
-        results = self.runner(run_forward, tasks)
-        self.n_runs += len(tasks)
-        self.n_passes += 1
-        out = np.empty(len(tasks))
-        for i, (d, r) in enumerate(zip(self.separations_um, results)):
-            out[i] = r["major_axis_um"]
-            self.run_wall_time_s += r["wall_time_s"]
-            self.n_warm += bool(r["warm_start"])
-            self.unconverged += not r["converged"]
-            if mode is None and self.warm_start and r["vertices_um"] is not None:
-                entries = self._warm.setdefault(float(d), [])
-                entries.append(_WarmEntry(values.copy(), self._radius(values), r["vertices_um"]))
-                del entries[:-8]  # the most recent few are the near ones
-        self._memo[memo_key] = out.copy()
-        return out
+        return self.evaluate([values], mode)[0]
 
 
 # ---------------------------------------------------------------------------- the fit
@@ -289,14 +329,18 @@ def _bounds(params, start, bounds: dict | None, source: str):
 def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_PARAMS,
         overrides: dict[str, Any] | None = None, mode: str | None = None, runner: Callable | None = None,
         device: str = "cpu", bounds: dict[str, tuple[float, float]] | None = None,
-        diff_step: float = DEFAULT_DIFF_STEP, xtol: float = DEFAULT_XTOL, max_nfev: int | None = None,
+        diff_step: float = DEFAULT_DIFF_STEP, xtol: float = DEFAULT_XTOL,
+        step_tolerance: float = DEFAULT_STEP_TOLERANCE, max_nfev: int | None = None,
         warm_start: bool = True, x_scale="jac",
-        compare_analytic: bool = True, out_dir: str | Path | None = None, title: str | None = None) -> dict[str, Any]:
+        compare_analytic: bool = True, out_dir: str | Path | None = None, title: str | None = None,
+        quiet: bool = True) -> dict[str, Any]:
     """Fit ``params`` (dotted scene keys; start = the scene's values after ``overrides``) to ``data``.
 
     Returns the report written as ``fit.json`` (and ``fit.png``) into ``out_dir`` when given:
     best values, standard errors, correlation, χ², reduced χ², forward runs, wall time, the model
-    curve at the optimum and the analytic-mode (static theory) curve at the same parameters."""
+    curve at the optimum and the analytic-mode (static theory) curve at the same parameters. While
+    it runs, ``fit.json`` holds the partial state after every forward pass (``"partial": true``:
+    the best point so far and every run); unless ``quiet`` a line per pass goes to stderr."""
     from . import __version__
     from scipy.optimize import least_squares
 
@@ -320,18 +364,68 @@ def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_P
         load_scene(scene_path, {**base, SEPARATION_KEY: float(d), **dict(zip(params, map(float, hi)))})
     if not diff_step > 0:
         raise SceneError(source, "--diff-step", f"{diff_step!r}", "a positive relative step, e.g. 1e-3")
+    if not step_tolerance >= 0:
+        raise SceneError(source, "--step-tolerance", f"{step_tolerance!r}", "a fraction of a standard error >= 0")
     run = runner or (lambda fn, items: [fn(t) for t in items])
     separations, index = np.unique(data.separation_um, return_inverse=True)
     model = ForwardModel(str(scene_path), params, separations, base, run, device, warm_start)
     sigma = data.std_um if data.std_um is not None else np.ones(data.n_points)
     y = data.major_axis_um
 
+    def after_pass(m: ForwardModel) -> None:
+        """The partial result an interrupted fit leaves: the best point so far, every run."""
+        chi2, values = min((float(np.sum(((row[index] - y) / sigma) ** 2)), k[0])
+                           for k, row in m._memo.items() if k[1] is None)
+        elapsed = time.perf_counter() - t0
+        if out_dir is not None:
+            from .io import atomic_write_json
+
+            atomic_write_json(Path(out_dir) / "fit.json", {
+                "partial": True, "scene": source, "data": data.source, "params": list(params),
+                "start": dict(zip(params, start.tolist())), "best_so_far": dict(zip(params, values)),
+                "chi2_so_far": chi2, "forward_passes": m.n_passes, "forward_runs": m.n_runs,
+                "wall_time_s": elapsed, "runs": m.runs})
+        if not quiet:
+            best = ", ".join(f"{k} {v:.6g}" for k, v in zip(params, values))
+            print(f"fit: pass {m.n_passes}, {m.n_runs} runs, {elapsed:.0f} s; best so far chi2 {chi2:.4g} at {best}",
+                  file=sys.stderr, flush=True)
+
+    model.on_pass = after_pass
+
+    lb, ub = lo / start, hi / start
+    last = {}
+
     def residuals(u):
         return (model(u * start)[index] - y) / sigma
 
-    res = least_squares(residuals, np.ones(len(params)), bounds=(lo / start, hi / start), method="trf",
-                        diff_step=diff_step, x_scale=x_scale, xtol=xtol, ftol=xtol**2,
-                        gtol=1e-10, max_nfev=max_nfev)
+    def jacobian(u):
+        """Forward differences, all parameters' runs in one pass, each started from the run at u."""
+        f0 = residuals(u)
+        h = diff_step * np.maximum(np.abs(u), 1.0)
+        h = np.where(u + h > ub, -h, h)
+        shifted = model.evaluate([(u + np.eye(len(u))[i] * h[i]) * start for i in range(len(u))])
+        jac = ((shifted[:, index] - y) / sigma - f0).T / h
+        last.update(u=u.copy(), jac=jac)
+        return jac
+
+    def stop_when_settled(intermediate_result):
+        """Stop once the Gauss–Newton step from here moves every parameter by less than
+        ``step_tolerance`` of its standard error: the model's own noise is all that is left."""
+        u, f = intermediate_result.x, intermediate_result.fun
+        if "u" not in last or not np.array_equal(last["u"], u):
+            return
+        jac = last["jac"]
+        step = np.clip(u - np.linalg.pinv(jac) @ f, lb, ub) - u
+        cov = np.linalg.pinv(jac.T @ jac)
+        if data.std_um is None and data.n_points > len(params):
+            cov = cov * float(f @ f) / (data.n_points - len(params))
+        if np.all(np.abs(step) <= step_tolerance * np.sqrt(np.clip(np.diag(cov), 0.0, None))):
+            raise StopIteration
+
+    res = least_squares(residuals, np.ones(len(params)), jac=jacobian, bounds=(lb, ub), method="trf",
+                        x_scale=x_scale, xtol=xtol, ftol=xtol**2, gtol=1e-10, max_nfev=max_nfev,
+                        callback=stop_when_settled)
+    settled = res.status == -2
     best = res.x * start
     n, p = data.n_points, len(params)
     chi2 = float(np.sum(res.fun**2))
@@ -352,7 +446,7 @@ def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_P
         analytic_curve = fitted_curve if mode_now == "analytic" else model(best, mode="analytic")
     at_bound = [bool(np.isclose(b, l, rtol=1e-6) or np.isclose(b, h, rtol=1e-6)) for b, l, h in zip(best, lo, hi)]
     report = {
-        "scene": source, "data": data.source, "mode": scene.solver.mode, "params": list(params),
+        "partial": False, "scene": source, "data": data.source, "mode": scene.solver.mode, "params": list(params),
         "start": dict(zip(params, start.tolist())),
         "bounds": {k: [float(a), float(b)] for k, a, b in zip(params, lo, hi)},
         "best": dict(zip(params, best.tolist())),
@@ -361,10 +455,12 @@ def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_P
         "covariance": cov.tolist(), "correlation": corr.tolist(), "at_bound": dict(zip(params, at_bound)),
         "chi2": chi2, "dof": dof, "reduced_chi2": red,
         "errors": "absolute (std_um column)" if data.std_um is not None else "scaled by the reduced chi2 (no std_um)",
-        "success": bool(res.success), "status": int(res.status), "message": str(res.message),
+        "success": bool(res.success or settled), "status": int(res.status),
+        "message": (f"the Gauss–Newton step is below {step_tolerance:g} standard errors" if settled
+                    else str(res.message)),
         "nfev": int(res.nfev), "njev": int(res.njev) if res.njev is not None else None,
         "forward_passes": model.n_passes, "forward_runs": model.n_runs, "warm_started_runs": model.n_warm,
-        "unconverged_runs": model.unconverged, "run_wall_time_s": model.run_wall_time_s,
+        "unconverged_runs": model.unconverged, "run_wall_time_s": model.run_wall_time_s, "runs": model.runs,
         "diff_step": diff_step, "executor": getattr(runner, "spec", "local:1" if runner is None else "custom"),
         "device": device, "overrides": {k: v for k, v in base.items()},
         "points": {"separation_um": data.separation_um.tolist(), "major_axis_um": y.tolist(),

@@ -463,7 +463,7 @@ class Simulation:
         (Irons–Tuck) dynamic ω — until the extents of the equilibrium and of the traced shape agree
         within ``solver.shape_tolerance`` (major axis and z extent)."""
         sv = self.scene.solver
-        x_trace = self.model.rest_vertices_um.copy()
+        x_trace = self.state.vertices_um()  # the rest shape, or a warm start's (a nearby equilibrium)
         aitken = sv.relaxation == "aitken"
         omega = 1.0 if aitken else float(sv.relaxation)
         r_prev = None
