@@ -132,6 +132,40 @@ def test_iterative_mode_round_trip_with_warm_starts():
     assert r["warm_started_runs"] == r["forward_runs"] - 3  # all but the first pass
 
 
+def test_cli_fits_a_batch_of_cells_into_a_table(tmp_path):
+    # two cells (normal and NEM Eh, iterative mode on a level-2 mesh): one folder each, fits.csv with
+    # a row per cell equal to its fit.json, the second cell's runs all started from the first's
+    import csv
+    import json
+
+    o = {**FAST, "solver.mode": "iterative", "solver.shape_tolerance": 1e-4}
+    files = []
+    for name, eh, seed in (("cell_a", 15.99, 1), ("cell_b", 24.39, 2)):
+        d = synthesize(SCENE, {"membrane.Eh_uN_per_m": eh}, (2.54, 5.07, 6.34), SIGMA_UM, seed=seed, overrides=o)
+        files.append(str(write_data(tmp_path / f"{name}.csv", d.separation_um, d.major_axis_um, d.std_um)))
+    sets = [x for k, v in o.items() for x in ("--set", f"{k}={v}")]
+    out = tmp_path / "out"
+    rc = main(["fit", str(SCENE), "--data", *files, "--params", "membrane.Eh_uN_per_m", "--executor", "local:1",
+               "--out", str(out), "--quiet", *sets])
+    assert rc == 0
+    with open(out / "fits.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["cell"] for r in rows] == ["cell_a", "cell_b"]
+    reports = [json.loads((out / r["cell"] / "fit.json").read_text()) for r in rows]
+    for r, rep in zip(rows, reports):
+        assert (out / r["cell"] / "fit.png").is_file() and not rep["partial"]
+        assert float(r["membrane.Eh_uN_per_m"]) == rep["best"]["membrane.Eh_uN_per_m"]
+        assert float(r["membrane.Eh_uN_per_m_standard_error"]) == rep["standard_error"]["membrane.Eh_uN_per_m"]
+    relaxed = [[r for r in rep["runs"] if r["mode"] == "iterative"] for rep in reports]  # not the analytic curve
+    assert all(r["warm_start"] for r in relaxed[1]) and not all(r["warm_start"] for r in relaxed[0])
+    eh = [rep["best"]["membrane.Eh_uN_per_m"] for rep in reports]
+    assert eh[1] - eh[0] > 3 * np.hypot(*[rep["standard_error"]["membrane.Eh_uN_per_m"] for rep in reports])
+    (tmp_path / "again").mkdir()
+    twin = tmp_path / "again" / "cell_a.csv"
+    twin.write_text((tmp_path / "cell_a.csv").read_text())
+    assert main(["fit", str(SCENE), "--data", files[0], str(twin), "--out", str(tmp_path / "o2"), "--quiet"]) == 2
+
+
 def test_interrupted_fit_leaves_a_readable_partial_report(tmp_path, normal_data):
     # an interrupt during the third forward pass: fit.json holds the two passes done, and their best point
     passes = []

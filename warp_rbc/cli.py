@@ -142,21 +142,29 @@ def _parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
 
 
 def cmd_fit(args) -> int:
-    """Weighted least squares of scene parameters to a measured major-axis curve: fit.json, fit.png."""
+    """Weighted least squares of scene parameters to a measured major-axis curve: fit.json, fit.png;
+    several data files (cells) one after another, each into its own folder, and fits.csv."""
     from .executors import make_runner
-    from .fit import fit, load_data
+    from .fit import fit, fit_cells, load_data
 
     path = Path(args.scene)
     overrides = _parse_sets(args.set)
     load_scene(path, overrides)
-    data = load_data(args.data)
+    datas = [load_data(d) for d in args.data]  # every file checked before anything runs
     params = [p.strip() for p in args.params.split(",") if p.strip()]
     out = _out_dir(args, path)
+    options = {"overrides": overrides, "mode": args.mode, "device": args.device, "bounds": _parse_bounds(args.bounds),
+               "diff_step": args.diff_step, "step_tolerance": args.step_tolerance, "max_nfev": args.max_nfev}
     with make_runner(args.executor) as runner:
-        report = fit(path, data, params, overrides=overrides, mode=args.mode, runner=runner, device=args.device,
-                     bounds=_parse_bounds(args.bounds), diff_step=args.diff_step, step_tolerance=args.step_tolerance,
-                     max_nfev=args.max_nfev, out_dir=out, quiet=args.quiet)
-    if not args.quiet:
+        if len(datas) == 1:
+            reports = [fit(path, datas[0], params, runner=runner, out_dir=out, quiet=args.quiet, **options)]
+        else:
+            reports = fit_cells(path, datas, params, out_dir=out, quiet=args.quiet, runner=runner, **options)
+    if args.quiet:
+        return 0
+    for report in reports:
+        if len(reports) > 1:
+            print(f"{report['data']}:")
         for key in params:
             print(f"{key} = {report['best'][key]:.6g} ± {report['standard_error'][key]:.3g} "
                   f"(start {report['start'][key]:.6g})")
@@ -166,7 +174,9 @@ def cmd_fit(args) -> int:
             print("correlation:", "; ".join(f"{params[i]}~{params[j]} {report['correlation'][i][j]:+.3f}"
                                             for i in range(len(params)) for j in range(i + 1, len(params))))
         print(f"{report['forward_runs']} forward runs ({report['mode']}), {report['wall_time_s']:.1f} s; "
-              f"{report['message']}; wrote {out}/fit.json and fit.png")
+              f"{report['message']}")
+    print(f"wrote {out}/fit.json and fit.png" if len(reports) == 1 else
+          f"wrote {out}/fits.csv and a folder per cell (fit.json, fit.png)")
     return 0
 
 
@@ -207,7 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--executor", default="local:1", help=EXECUTOR_HELP + " (default local:1)")
     fitp = sub.add_parser("fit", help="fit scene parameters to a measured major-axis curve; fit.json and a plot")
     common(fitp)
-    fitp.add_argument("--data", required=True, help="CSV: separation_um, major_axis_um[, std_um]; # comments")
+    fitp.add_argument("--data", required=True, nargs="+", metavar="FILE",
+                      help="CSV: separation_um, major_axis_um[, std_um]; # comments. Several files: one fit per "
+                           "cell, each into OUT/<file stem>/, and OUT/fits.csv")
     fitp.add_argument("--params", default="membrane.Eh_uN_per_m,cell.radius_um",
                       help="comma-separated scene keys to fit (start: the scene's values after --set)")
     fitp.add_argument("--mode", choices=["iterative", "dynamic", "static", "analytic"],

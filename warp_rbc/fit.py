@@ -333,14 +333,16 @@ def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_P
         step_tolerance: float = DEFAULT_STEP_TOLERANCE, max_nfev: int | None = None,
         warm_start: bool = True, x_scale="jac",
         compare_analytic: bool = True, out_dir: str | Path | None = None, title: str | None = None,
-        quiet: bool = True) -> dict[str, Any]:
+        quiet: bool = True, warm_starts: dict | None = None) -> dict[str, Any]:
     """Fit ``params`` (dotted scene keys; start = the scene's values after ``overrides``) to ``data``.
 
     Returns the report written as ``fit.json`` (and ``fit.png``) into ``out_dir`` when given:
     best values, standard errors, correlation, χ², reduced χ², forward runs, wall time, the model
     curve at the optimum and the analytic-mode (static theory) curve at the same parameters. While
     it runs, ``fit.json`` holds the partial state after every forward pass (``"partial": true``:
-    the best point so far and every run); unless ``quiet`` a line per pass goes to stderr."""
+    the best point so far and every run); unless ``quiet`` a line per pass goes to stderr.
+    ``warm_starts``: a dict that keeps the equilibria found (per separation) for the next fit of
+    the same scene — the next cell of a batch starts from them."""
     from . import __version__
     from scipy.optimize import least_squares
 
@@ -369,6 +371,8 @@ def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_P
     run = runner or (lambda fn, items: [fn(t) for t in items])
     separations, index = np.unique(data.separation_um, return_inverse=True)
     model = ForwardModel(str(scene_path), params, separations, base, run, device, warm_start)
+    if warm_starts is not None:
+        model._warm = warm_starts
     sigma = data.std_um if data.std_um is not None else np.ones(data.n_points)
     y = data.major_axis_um
 
@@ -486,6 +490,37 @@ def write_fit(out_dir: str | Path, report: dict, title: str = "") -> None:
     out = Path(out_dir)
     atomic_write_json(out / "fit.json", report)
     fit_figure(report, out / "fit.png", title=title)
+
+
+#: the columns of ``fits.csv`` besides each parameter's value and standard error
+CELL_COLUMNS = ("data", "points", "reduced_chi2", "success", "forward_runs", "warm_started_runs",
+                "unconverged_runs", "wall_time_s")
+
+
+def fit_cells(scene_path: str | Path, datas: Sequence[FitData], params: Sequence[str] = DEFAULT_PARAMS,
+              out_dir: str | Path = "runs/fit", quiet: bool = True, **options) -> list[dict[str, Any]]:
+    """Fit each data file in turn (a batch of cells), each into ``out_dir/<file stem>/`` (fit.json,
+    fit.png), the equilibria of one cell warm-starting the next; ``out_dir/fits.csv`` has a row per
+    cell (best values, standard errors, reduced χ², runs) and is rewritten after every cell."""
+    from .io import atomic_write_csv
+
+    stems = [Path(d.source).stem for d in datas]
+    for d, stem in zip(datas, stems):
+        if stems.count(stem) > 1:
+            raise SceneError(d.source, "--data", f"two data files are named {stem!r}",
+                             "distinct file names (each cell's results go to a folder of that name)")
+    params = tuple(p.strip() for p in params)
+    header = ["cell", *[c for p in params for c in (p, f"{p}_standard_error")], *CELL_COLUMNS]
+    out, warm, reports, rows = Path(out_dir), {}, [], []
+    for data, stem in zip(datas, stems):
+        report = fit(scene_path, data, params, out_dir=out / stem, quiet=quiet, warm_starts=warm, **options)
+        reports.append(report)
+        red = report["reduced_chi2"]
+        rows.append([stem, *[v for p in params for v in (report["best"][p], report["standard_error"][p])],
+                     data.source, data.n_points, red if red is not None else "", report["success"],
+                     *[report[k] for k in CELL_COLUMNS[4:]]])
+        atomic_write_csv(out / "fits.csv", header, rows)
+    return reports
 
 
 def synthesize(scene_path: str | Path, values: dict[str, float], separations_um: Sequence[float],
