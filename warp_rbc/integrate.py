@@ -48,6 +48,21 @@ class StiffnessEstimate:
         raise ValueError(integrator)
 
 
+def largest_eigenvalue(apply_k, solve_b, b_norm2, u: np.ndarray, iterations: int) -> float:
+    """The largest eigenvalue of B⁻¹K (K symmetric, B symmetric positive definite) by power
+    iteration: the largest Rayleigh quotient u·Ku / u·Bu met. ``apply_k(u)`` = K u,
+    ``solve_b(k)`` = B⁻¹ k, ``b_norm2(u)`` = u·Bu."""
+    lam = 0.0
+    for _ in range(iterations):
+        u = u / np.abs(u).max()
+        k = apply_k(u)
+        lam = max(lam, float(np.vdot(u, k)) / max(b_norm2(u), 1e-300))
+        u = solve_b(k)
+        if not np.any(u):
+            break
+    return lam
+
+
 def estimate_stiffness(model: Model, terms, iterations: int = 80, seed: int = 0,
                        positions_um: np.ndarray | None = None) -> StiffnessEstimate:
     """Power iteration for the largest eigenvalue of M⁻¹K at ``positions_um`` (default: rest)."""
@@ -56,19 +71,11 @@ def estimate_stiffness(model: Model, terms, iterations: int = 80, seed: int = 0,
     eps = model.mean_edge_um * (1e-6 if model.precision == "float64" else 1e-3)
     mass = model.mass_np[:, None]
 
-    def forces(pos):
-        return forces_of(st, terms, pos)
+    def ku(u):
+        return -(forces_of(st, terms, x0 + eps * u) - forces_of(st, terms, x0 - eps * u)) / (2.0 * eps)
 
-    rng = np.random.default_rng(seed)
-    u = rng.standard_normal(x0.shape)
-    lam = 0.0
-    for _ in range(iterations):
-        u /= np.abs(u).max()
-        ku = -(forces(x0 + eps * u) - forces(x0 - eps * u)) / (2.0 * eps)
-        lam = max(lam, float(np.sum(u * ku) / np.sum(mass * u * u)))
-        u = ku / mass
-        if not np.any(u):
-            break
+    lam = largest_eigenvalue(ku, lambda k: k / mass, lambda u: float(np.sum(mass * u * u)),
+                             np.random.default_rng(seed).standard_normal(x0.shape), iterations)
     rate = model.drag_np / model.mass_np
     return StiffnessEstimate(omega2_max=max(lam, 1e-300), damping_rate_min=float(rate.min()), iterations=iterations)
 

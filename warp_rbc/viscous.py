@@ -30,7 +30,7 @@ from scipy.sparse.linalg import splu
 from .bending import BendingTerm
 from .elastic import LocalAreaTerm, MembraneTerm, SpringTerm
 from .errors import SceneError
-from .integrate import AUTO_SAFETY, Solver
+from .integrate import AUTO_SAFETY, Solver, largest_eigenvalue
 from .model import Model, State, forces_of
 
 #: time steps per retardation time τ when dt is "auto" (forward Euler on e^(−t/τ): −1 % in τ)
@@ -222,15 +222,8 @@ class ViscousSolver(Solver):
             return -self.T.T @ (fp - fm) / (2.0 * eps)
 
         a_r = self.T.T @ self.C @ self.T
-        u = np.random.default_rng(0).standard_normal(self.T.shape[1])
-        lam = 0.0
-        for _ in range(iterations):
-            u /= np.abs(u).max()
-            k = ku(u)
-            lam = max(lam, float(u @ k) / max(float(u @ (a_r @ u)), 1e-300))
-            u = self._solve(k)
-            if not np.any(u):
-                break
+        lam = largest_eigenvalue(ku, self._solve, lambda u: float(u @ (a_r @ u)),
+                                 np.random.default_rng(0).standard_normal(self.T.shape[1]), iterations)
         return 2.0 / max(lam, 1e-300)
 
     # ---- the floating trap
