@@ -118,6 +118,16 @@ def test_iterative_run_started_at_its_own_equilibrium_stays_there():
     assert abs(warm["major_axis_um"] / cold["major_axis_um"] - 1.0) < 3e-5
 
 
+def test_a_warm_start_that_fails_is_run_again_from_the_rest_shape():
+    # a start the run cannot settle from (here mirrored: every triangle inside out) must not end the
+    # fit nor enter it: the point is run again from rest and gives the cold run's result exactly
+    o = {**FAST, "solver.mode": "iterative", "output.usd": False, "output.plots": False}
+    cold = run_forward(ForwardTask(str(SCENE), o))
+    bad = run_forward(ForwardTask(str(SCENE), o, initial_positions_um=cold["vertices_um"] * [-1.0, 1.0, 1.0]))
+    assert bad["retried_cold"] and not bad["warm_start"] and bad["converged"] and not cold["retried_cold"]
+    assert bad["major_axis_um"] == cold["major_axis_um"]
+
+
 def test_iterative_mode_round_trip_with_warm_starts():
     # reference: the generating Eh (iterative mode on a level-2 mesh, the fast preset's shape tolerance:
     # 2000 rays on 320 facets are too coarse a load for 1e-5); noise-free data with σ = 0.05 µm must

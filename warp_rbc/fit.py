@@ -45,7 +45,7 @@ DEFAULT_XTOL = 1e-5
 # the fit ends when the next Gauss–Newton step is below this fraction of every standard error
 DEFAULT_STEP_TOLERANCE = 1e-2
 # what fit.json records of each forward run
-RUN_RECORD_KEYS = ("major_axis_um", "converged", "warm_start", "steps", "retraces", "wall_time_s")
+RUN_RECORD_KEYS = ("major_axis_um", "converged", "warm_start", "retried_cold", "steps", "retraces", "wall_time_s")
 # outputs the per-point runs of a fit need not write
 QUIET_OUTPUT = {"output.usd": False, "output.plots": False}
 
@@ -149,7 +149,10 @@ class ForwardTask:
 
 def run_forward(task: ForwardTask) -> dict[str, Any]:
     """Run one point of a forward pass (importable, picklable: executors call it in other processes);
-    returns the summary's scalars that a fit needs and the final vertex positions (µm)."""
+    returns the summary's scalars that a fit needs and the final vertex positions (µm). A warm start
+    that does not settle (or blows up) is run again from the rest shape: a long step of the fit can
+    land a start in another basin of the fixed-point loop (a far-stretched cell pulled further)."""
+    from .errors import InstabilityError
     from .simulation import Simulation
 
     path = Path(task.scene_path)
@@ -161,10 +164,20 @@ def run_forward(task: ForwardTask) -> dict[str, Any]:
         if x0.shape == (sim.model.n_vertices, 3):
             sim.state.set_positions(x0)
             warm = True
-    s = sim.run(out_dir=None, quiet=True).summary
+    t0 = time.perf_counter()
+    try:
+        s = sim.run(out_dir=None, quiet=True).summary
+    except InstabilityError:
+        if not warm:
+            raise
+        s = None
+    if warm and (s is None or not s["converged"]):
+        spent = time.perf_counter() - t0
+        cold = run_forward(ForwardTask(task.scene_path, task.overrides, task.device))
+        return {**cold, "retried_cold": True, "wall_time_s": cold["wall_time_s"] + spent}
     return {"major_axis_um": s["major_axis_um"], "initial_diameter_um": s["initial_diameter_um"],
             "converged": s["converged"], "steps": s["steps"], "retraces": s["retraces"],
-            "wall_time_s": s["wall_time_s"], "mode": s["mode"], "warm_start": warm,
+            "wall_time_s": s["wall_time_s"], "mode": s["mode"], "warm_start": warm, "retried_cold": False,
             "vertices_um": sim.state.vertices_um() if sim.mode != "analytic" else None}
 
 
