@@ -14,6 +14,7 @@ from warp_rbc.cli import main
 from warp_rbc.errors import SceneError
 from warp_rbc.executors import make_runner
 from warp_rbc.fit import (
+    DEFAULT_STEP_TOLERANCE,
     ForwardModel,
     ForwardTask,
     _WarmEntry,
@@ -79,11 +80,13 @@ def test_nem_set_distinguished_from_normal(normal_fit):
 
 def test_settled_stop_costs_no_accuracy(normal_data, normal_fit):
     # reference: the same fit run on to scipy's own tolerances (step_tolerance 0); stopping once the
-    # Gauss–Newton step is below 1 % of the standard errors must land within 5 % of them
+    # Gauss–Newton step is below DEFAULT_STEP_TOLERANCE of the standard errors leaves that step untaken,
+    # and the forward-difference Jacobian errs by at most as much again: within twice the tolerance
     full = fit(SCENE, normal_data, PARAMS, overrides=_start(NORMAL, 1.4), step_tolerance=0.0)
     assert "standard errors" in normal_fit["message"] and normal_fit["success"]
     for key in PARAMS:
-        assert abs(normal_fit["best"][key] - full["best"][key]) < 0.05 * full["standard_error"][key], key
+        off = abs(normal_fit["best"][key] - full["best"][key]) / full["standard_error"][key]
+        assert off < 2 * DEFAULT_STEP_TOLERANCE, (key, off)
     assert normal_fit["forward_runs"] < full["forward_runs"]
 
 

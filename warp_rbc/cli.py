@@ -228,8 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="bounds of a parameter (default: a decade either side of the start); repeatable")
     fitp.add_argument("--diff-step", type=float, default=1e-2,
                       help="finite-difference step relative to the start values (default 1e-2)")
-    fitp.add_argument("--step-tolerance", type=float, default=1e-2,
-                      help="stop when the next Gauss-Newton step is below this many standard errors (default 1e-2; "
+    fitp.add_argument("--step-tolerance", type=float, default=0.05,
+                      help="stop when the next Gauss-Newton step is below this many standard errors (default 0.05; "
                            "0: only the least-squares tolerances)")
     fitp.add_argument("--max-nfev", type=int, default=None, help="limit on least-squares evaluations")
     fitp.add_argument("--executor", default="local", help=EXECUTOR_HELP + " (default local: all cores)")

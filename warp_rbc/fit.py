@@ -13,8 +13,9 @@ shifted point as well) are independent and a runner (executors.py) maps them ove
 Dask cluster. In the modes that relax a mesh (static, iterative, dynamic) each run starts from the
 equilibria already found at its separation — extrapolated linearly in the parameters once a
 Jacobian pass has spanned them — and an iterative run traces its first load on that start. The
-fit stops when the next Gauss–Newton step is below ``step_tolerance`` (1 %) of every standard
-error: past that only the forward model's own noise (its shape tolerance) is being fitted."""
+fit stops when the next Gauss–Newton step is below ``step_tolerance`` (5 %) of every standard
+error: past that the finite-difference Jacobian's own error (a few % of σ) and the model's noise
+(its shape tolerance) are all that is being fitted."""
 
 from __future__ import annotations
 
@@ -42,8 +43,9 @@ MODES = ("analytic", "static", "iterative", "dynamic")
 DEFAULT_DIFF_STEP = 1e-2
 # relative tolerance on the parameters: far below any standard error a curve of a few points gives
 DEFAULT_XTOL = 1e-5
-# the fit ends when the next Gauss–Newton step is below this fraction of every standard error
-DEFAULT_STEP_TOLERANCE = 1e-2
+# the fit ends when the next Gauss–Newton step is below this fraction of every standard error: the
+# forward-difference Jacobian (DEFAULT_DIFF_STEP) alone moves that step by ~2 % of σ near the optimum
+DEFAULT_STEP_TOLERANCE = 0.05
 # what fit.json records of each forward run
 RUN_RECORD_KEYS = ("major_axis_um", "converged", "warm_start", "retried_cold", "steps", "retraces", "wall_time_s")
 # outputs the per-point runs of a fit need not write
