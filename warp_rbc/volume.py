@@ -4,8 +4,9 @@
 force gets the Lagrange multiplier p g (g = ∂V/∂x, p = −(g·M⁻¹f)/(g·M⁻¹g), the interior pressure
 in Pa) so that the accelerations keep the volume; after integration one Newton step along M⁻¹g
 puts the volume back on V0 (accumulated in float64) and the velocity component along g is
-removed. ``penalty``: a force term W = K(V − V0)²/(2V0), K = bulk_modulus_Pa, pressure
-−K(V − V0)/V0. ``free``: nothing is built.
+removed. With the poles held, g at the six pole vertices is restricted to their axes (their
+reactions would otherwise put a pressure back). ``penalty``: a force term W = K(V − V0)²/(2V0),
+K = bulk_modulus_Pa, pressure −K(V − V0)/V0. ``free``: nothing is built.
 """
 
 from __future__ import annotations
