@@ -109,10 +109,11 @@ def test_warm_start_extrapolates_linearly_in_the_parameters():
     assert model.start_positions_um(6.34, target) is None
 
 
-def test_iterative_run_started_at_its_own_equilibrium_stays_there():
+@pytest.mark.parametrize("mode", ["iterative", "dynamic"])
+def test_run_started_at_its_own_equilibrium_stays_there(mode):
     # reference: the cold run's fixed point — traced on it, the equilibrium is the start itself, so a
     # warm start there must stop after one or two traces at the same major axis (shape tolerance 1e-5)
-    o = {**FAST, "solver.mode": "iterative", "output.usd": False, "output.plots": False}
+    o = {**FAST, "solver.mode": mode, "output.usd": False, "output.plots": False}
     cold = run_forward(ForwardTask(str(SCENE), o))
     warm = run_forward(ForwardTask(str(SCENE), o, initial_positions_um=cold["vertices_um"]))
     assert cold["converged"] and warm["converged"] and warm["warm_start"]

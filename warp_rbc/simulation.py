@@ -330,7 +330,9 @@ class Simulation:
                         followed = self.timeline is not None and self._follow_timeline(self.state)
                         if self.floating and not followed:
                             self._measure_trap(model.rest_vertices_um)
-                        self._retrace(model.rest_vertices_um)
+                        # static: the dead load of the rest shape; dynamic: the load of the shape it
+                        # starts from (the rest shape, or a warm start's)
+                        self._retrace(model.rest_vertices_um if self.mode == "static" else self.state.vertices_um())
                     info = self._relax(dynamic=self.mode == "dynamic")
             except InstabilityError:
                 rec.progress.close()
