@@ -13,10 +13,9 @@ shifted point as well) are independent and a runner (executors.py) maps them ove
 Dask cluster. In the modes that relax a mesh (static, iterative, dynamic) each run starts from the
 equilibria already found at its separation — extrapolated linearly in the parameters once a
 Jacobian pass has spanned them — and an iterative or dynamic run traces its first load on that
-start. The
-fit stops when the next Gauss–Newton step is below ``step_tolerance`` (5 %) of every standard
-error: past that the finite-difference Jacobian's own error (a few % of σ) and the model's noise
-(its shape tolerance) are all that is being fitted."""
+start. The fit stops when the next Gauss–Newton step is below ``step_tolerance`` (5 %) of every
+standard error: past that the finite-difference Jacobian's own error (a few % of σ) and the
+model's noise (its shape tolerance) are all that is being fitted."""
 
 from __future__ import annotations
 
