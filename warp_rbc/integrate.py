@@ -22,7 +22,7 @@ import warp as wp
 
 from .errors import SceneError
 from .kernels import integrate as K
-from .model import Model, State, forces_of, launch_cmd
+from .model import Model, State, launch_cmd, stiffness_times
 
 AUTO_SAFETY = 0.5
 #: the power-iteration estimate approaches ω²_max from below; the limit uses this margin on it
@@ -68,13 +68,9 @@ def estimate_stiffness(model: Model, terms, iterations: int = 80, seed: int = 0,
     """Power iteration for the largest eigenvalue of M⁻¹K at ``positions_um`` (default: rest)."""
     x0 = model.rest_vertices_um if positions_um is None else np.asarray(positions_um, dtype=np.float64)
     st = State(model, x0)
-    eps = model.mean_edge_um * (1e-6 if model.precision == "float64" else 1e-3)
     mass = model.mass_np[:, None]
-
-    def ku(u):
-        return -(forces_of(st, terms, x0 + eps * u) - forces_of(st, terms, x0 - eps * u)) / (2.0 * eps)
-
-    lam = largest_eigenvalue(ku, lambda k: k / mass, lambda u: float(np.sum(mass * u * u)),
+    lam = largest_eigenvalue(lambda u: stiffness_times(st, terms, x0, u), lambda k: k / mass,
+                             lambda u: float(np.sum(mass * u * u)),
                              np.random.default_rng(seed).standard_normal(x0.shape), iterations)
     rate = model.drag_np / model.mass_np
     return StiffnessEstimate(omega2_max=max(lam, 1e-300), damping_rate_min=float(rate.min()), iterations=iterations)

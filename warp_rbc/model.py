@@ -248,6 +248,15 @@ def forces_of(state: "State", terms, positions_um: np.ndarray) -> np.ndarray:
     return state.forces_pN()
 
 
+def stiffness_times(state: "State", terms, positions_um: np.ndarray, du: np.ndarray) -> np.ndarray:
+    """K·du (pN, (V, 3)), K = −∂f/∂x of ``terms`` at ``positions_um``, by central differences
+    −(f(x + h du) − f(x − h du))/(2h) with h = 1e-6 of the mean edge (1e-3 in float32)."""
+    m = state.model
+    h = m.mean_edge_um * (1e-6 if m.precision == "float64" else 1e-3)
+    plus, minus = forces_of(state, terms, positions_um + h * du), forces_of(state, terms, positions_um - h * du)
+    return -(plus - minus) / (2.0 * h)
+
+
 class Term:
     """A force term: ``apply(state)`` adds its forces (pN) into ``state.f``; ``energy(state)``
     returns its energy (pN·µm) or None for a non-conservative term. Subclasses implement

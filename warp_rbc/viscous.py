@@ -31,7 +31,7 @@ from .bending import BendingTerm
 from .elastic import LocalAreaTerm, MembraneTerm, SpringTerm
 from .errors import SceneError
 from .integrate import AUTO_SAFETY, Solver, largest_eigenvalue
-from .model import Model, State, forces_of
+from .model import Model, State, stiffness_times
 
 #: time steps per retardation time τ when dt is "auto" (forward Euler on e^(−t/τ): −1 % in τ)
 STEPS_PER_RETARDATION = 50
@@ -73,7 +73,6 @@ def _color(conflict: sp.csr_matrix, seed: int = 0) -> np.ndarray:
         rows, cols = rows[keep], cols[keep]
     colors[colors < 0] = 0  # vertices with no conflicts left
     return colors
-    return colors
 
 
 def sparse_stiffness(model: Model, terms, positions_um: np.ndarray | None = None) -> sp.csr_matrix:
@@ -90,11 +89,6 @@ def sparse_stiffness(model: Model, terms, positions_um: np.ndarray | None = None
     pattern = ((ring @ ring) > 0).astype(np.float64).tocsr()
     colors = _color(((pattern @ pattern) > 0).tocsr())
     st = State(model, x0)
-    h = model.mean_edge_um * (1e-6 if model.precision == "float64" else 1e-3)
-
-    def forces(pos):
-        return forces_of(st, terms, pos)
-
     p = pattern.tocoo()
     i, j = p.row, p.col
     rows, cols, vals = [], [], []
@@ -102,8 +96,8 @@ def sparse_stiffness(model: Model, terms, positions_um: np.ndarray | None = None
         members = colors == c
         for d in range(3):
             du = np.zeros_like(x0)
-            du[members, d] = h
-            kcol = -(forces(x0 + du) - forces(x0 - du)) / (2.0 * h)  # (V, 3): K · δ/h
+            du[members, d] = 1.0
+            kcol = stiffness_times(st, terms, x0, du)  # (V, 3): K · (this colour's unit shifts along d)
             sel = members[j]
             for a in range(3):
                 rows.append(3 * i[sel] + a)
@@ -214,12 +208,9 @@ class ViscousSolver(Solver):
         by power iteration on finite-difference products K·u: the explicit forces' limit."""
         x0 = model.rest_vertices_um
         st = State(model, x0)
-        eps = model.mean_edge_um * (1e-6 if model.precision == "float64" else 1e-3)
 
         def ku(u_r):
-            du = (self.T @ u_r).reshape(-1, 3)
-            fp, fm = (forces_of(st, self._terms, x0 + sgn * eps * du).ravel() for sgn in (1.0, -1.0))
-            return -self.T.T @ (fp - fm) / (2.0 * eps)
+            return self.T.T @ stiffness_times(st, self._terms, x0, (self.T @ u_r).reshape(-1, 3)).ravel()
 
         a_r = self.T.T @ self.C @ self.T
         lam = largest_eigenvalue(ku, self._solve, lambda u: float(u @ (a_r @ u)),
