@@ -32,14 +32,13 @@ import numpy as np
 
 from .errors import InstabilityError
 from .io import atomic_write, atomic_write_csv, atomic_write_json
-from .scene import PRESETS, Scene, load_scene
+from .scene import PRESETS, QUIET_OUTPUT, Scene, load_scene
 
 #: accuracy targets (relative error of the major axis) that get a recommendation
 TARGETS_REL = (0.01, 0.001)
 QUANTITIES = ("major_axis", "z_extent", "peak_traction", "net_force")
 #: a knob whose required value costs less than this factor over its cheapest value does not dominate
 DOMINANCE_MIN_FACTOR = 1.2
-QUIET_OUTPUT = {"output.usd": False, "output.plots": False}
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .errors import SceneError
-from .scene import load_scene
+from .scene import QUIET_OUTPUT, load_scene
 
 DEFAULT_PARAMS = ("membrane.Eh_uN_per_m", "cell.radius_um")
 SEPARATION_KEY = "trap.separation_um"
@@ -48,8 +48,6 @@ DEFAULT_XTOL = 1e-5
 DEFAULT_STEP_TOLERANCE = 0.05
 # what fit.json records of each forward run
 RUN_RECORD_KEYS = ("major_axis_um", "converged", "warm_start", "retried_cold", "steps", "retraces", "wall_time_s")
-# outputs the per-point runs of a fit need not write
-QUIET_OUTPUT = {"output.usd": False, "output.plots": False}
 
 
 # ---------------------------------------------------------------------------- data

@@ -192,6 +192,9 @@ TABLES: dict[str, type] = {
 ARRAYS: dict[str, type] = {"beams": BeamSpec, "loads": LoadSpec}
 NESTED_ARRAYS: dict[type, dict[str, type]] = {TrapSpec: {"timeline": TimelinePoint}}
 
+#: overrides for the runs of a fit or a study, whose per-run USD and figures nobody reads
+QUIET_OUTPUT = {"output.usd": False, "output.plots": False}
+
 # Presets fill the keys a scene does not set itself (explicit keys and --set override a preset):
 # resolution (cell.mesh_level, rays per beam: trap.rays_per_beam, or each [[beams]] entry's rays),
 # optics.max_events and the solver's tolerances. Chosen from `warp-rbc bench` on the normal cell

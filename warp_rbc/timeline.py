@@ -1,7 +1,8 @@
 """Beam schedules: ``[[trap.timeline]]`` points (DESIGN.md) turned into the trap's separation,
-power and centre (the midpoint of the foci) at any time. A point's ``interpolation`` says how its values are reached from the previous
-point: ``"step"`` (at its time) or ``"linear"`` (a ramp over the interval); unset quantities hold
-their previous value, and everything holds after the last point. Power 0 switches the light off."""
+power and centre (the midpoint of the foci) at any time. A point's ``interpolation`` says how its
+values are reached from the previous point: ``"step"`` (at its time) or ``"linear"`` (a ramp over
+the interval); unset quantities hold their previous value, and everything holds after the last
+point. Power 0 switches the light off."""
 
 from __future__ import annotations
 
@@ -11,8 +12,6 @@ import numpy as np
 
 from .errors import SceneError
 from .scene import BeamSpec, TrapSpec, beams_of_trap
-
-QUANTITIES = ("separation_um", "power_mW", "center_um")
 
 
 @dataclass(frozen=True)
