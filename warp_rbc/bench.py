@@ -32,7 +32,7 @@ import numpy as np
 
 from .errors import InstabilityError
 from .io import atomic_write, atomic_write_csv, atomic_write_json
-from .scene import PRESETS, QUIET_OUTPUT, Scene, load_scene
+from .scene import PRESETS, QUIET_OUTPUT, Scene, load_scene, preset_values
 
 #: accuracy targets (relative error of the major axis) that get a recommendation
 TARGETS_REL = (0.01, 0.001)
@@ -110,7 +110,7 @@ def _rays_of(scene: Scene) -> int:
 def plan_study(scene: Scene, size: Size) -> tuple[Setting, Setting, list[Setting]]:
     """The reference, the base and the other settings of a study of ``scene`` (a ``Setting``
     whose overrides match an earlier one's is run once)."""
-    mode = scene.solver.mode if scene.beams else "equilibrium"
+    mode = scene.coupling_mode
     beams = bool(scene.beams)
     relaxing = mode != "analytic"
     rays_keys = _rays_keys(scene) if beams else []
@@ -172,18 +172,11 @@ def plan_study(scene: Scene, size: Size) -> tuple[Setting, Setting, list[Setting
 
 
 def preset_overrides(scene: Scene, name: str) -> dict[str, Any]:
-    """A preset's values as explicit overrides for ``scene`` (its rays key mapped to the scene's
-    beams; a key of a table the scene does not have is left out)."""
-    out: dict[str, Any] = {"solver.preset": name}
-    for table, values in PRESETS[name].items():
-        for k, v in values.items():
-            if table == "trap" and k == "rays_per_beam":
-                if scene.beams:
-                    out.update({key: v for key in _rays_keys(scene)})
-            elif not ((table == "trap" and scene.trap is None)
-                      or (table == "cell" and k == "mesh_level" and scene.cell.shape != "sphere")):
-                out[f"{table}.{k}"] = v
-    return out
+    """A preset's values as explicit overrides for ``scene`` (the loader's resolver: its rays key
+    mapped to the scene's beams; a key of a table the scene does not have is left out)."""
+    n_beams = len(scene.beams) if scene.trap is None else 0
+    return {"solver.preset": name, **preset_values(name, scene.trap is not None, n_beams,
+                                                   mesh_level=scene.cell.shape == "sphere")}
 
 
 # ----------------------------------------------------------------------------------- measuring
@@ -247,7 +240,7 @@ def run_setting(scene_path: str | Path, setting: Setting, user_overrides: dict |
     wall = time.perf_counter() - t0
     row.update(wall_time_s=wall, peak_rss_MiB=_peak_rss_mib(resettable),
                rss_before_MiB=before / 1024.0 if before is not None else None)
-    row.update(mode=scene.solver.mode if scene.beams else "equilibrium", mesh_level=scene.cell.mesh_level,
+    row.update(mode=scene.coupling_mode, mesh_level=scene.cell.mesh_level,
                rays_per_beam=_rays_of(scene) if scene.beams else 0, max_events=scene.optics.max_events,
                force_tolerance=scene.solver.force_tolerance, shape_tolerance=scene.solver.shape_tolerance,
                relaxation=scene.solver.relaxation, retrace_every=scene.solver.retrace_every,

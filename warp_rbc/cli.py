@@ -1,17 +1,44 @@
 """``warp-rbc``: the command line. The only place where errors become messages and exit codes:
-status 2 for a bad scene, override or input file (one line on stderr, nothing written), 3 for a
-numerical instability, 130 when interrupted."""
+status 2 for a bad scene, override, option or input file (one line on stderr, nothing written),
+3 for a numerical instability, 130 when interrupted. Every scene, ``--set`` and option is
+checked before Warp (or anything else heavy) is imported: the command functions import their
+engines only after validation."""
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
-import time
 from pathlib import Path
 
 from . import __version__
 from .errors import InstabilityError, SceneError
 from .scene import Scene, load_scene
+
+DESCRIPTION = """\
+Simulate a red blood cell (swollen to a sphere, or any closed mesh) held and stretched by two
+focused laser beams (dual-trap optical tweezers): the beams' rays are traced through the cell's
+surface, every refraction and reflection pushes on the membrane, and the membrane deforms until
+equilibrium or through physical time.
+
+A scene is a TOML file (every key, unit, default and allowed range: docs/scenes.md); --set
+TABLE.KEY=VALUE changes one key without editing the file. Outputs go to runs/<scene>/ unless
+--out says otherwise."""
+
+EPILOG = """\
+examples:
+  warp-rbc run scenes/dual_trap_dynamic.toml
+  warp-rbc forces scenes/paper_fig3.toml --set trap.rays_per_beam=20000
+  warp-rbc sweep scenes/paper_dual_trap_normal.toml --param trap.separation_um --values 2.54,5.07
+  warp-rbc fit scenes/fit_example.toml --data scenes/fit_example_data.csv
+  warp-rbc bench scenes/dual_trap_dynamic.toml --quick
+
+exit status: 0 done; 2 bad scene, option or input file (one line naming file and key, nothing
+written); 3 numerical instability (names the step and cause); 130 interrupted.
+Run 'warp-rbc COMMAND --help' for the options of a command."""
+
+DEVICE_FORMS = "cpu, cuda, cuda:N"
 
 
 def _parse_sets(items: list[str]) -> dict[str, str]:
@@ -28,23 +55,58 @@ def _out_dir(args, scene_path: Path) -> Path:
     return Path(args.out) if args.out else Path("runs") / scene_path.stem
 
 
+def check_device(device: str) -> str:
+    """A Warp device name, checked by its form before Warp loads (whether it exists is Warp's to say)."""
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", device or ""):
+        raise SceneError("--device", str(device), "unknown device name", DEVICE_FORMS)
+    return device
+
+
+def check_out_dir(out: Path) -> Path:
+    """An output folder that can be made: not an existing file, not below a file, its nearest
+    existing parent writable. Nothing is created here."""
+    if out.exists() and not out.is_dir():
+        raise SceneError("--out", str(out), "is an existing file", "a folder (new or existing)")
+    parent = out
+    while not parent.exists():
+        if parent.parent == parent:
+            break
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise SceneError("--out", str(out), f"is below the file {parent}", "a folder (new or existing)")
+    if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
+        raise SceneError("--out", str(out), f"{parent} is not writable", "a writable folder")
+    return out
+
+
+def _scene_of(args) -> tuple[Path, dict[str, str], Scene]:
+    """The scene file with its --set overrides, validated, and the command's options that every
+    command shares (device, output folder)."""
+    path = Path(args.scene)
+    overrides = _parse_sets(args.set)
+    scene = load_scene(path, overrides, check_run=True)
+    check_device(args.device)
+    return path, overrides, scene
+
+
 def cmd_forces(args) -> int:
     """Optics only, on the shape as given: forces.npz, summary.json, scene.toml, traction.png."""
+    path, _, scene = _scene_of(args)
+    if not scene.beams:
+        raise SceneError(str(path), "beams", "the scene has no beams", "a [trap] table or [[beams]] tables")
+    out = check_out_dir(_out_dir(args, path))
+    import time
+
     from .geometry import surface_of_cell
     from .io import atomic_write_json, atomic_write_npz, write_resolved_scene
     from .optics import OpticalTracer
 
-    path = Path(args.scene)
-    scene: Scene = load_scene(path, _parse_sets(args.set))
-    if not scene.beams:
-        raise SceneError(str(path), "beams", "the scene has no beams", "a [trap] table or [[beams]] tables")
     surface = surface_of_cell(scene.cell, path.parent, str(path))
     start = time.perf_counter()
     tracer = OpticalTracer(surface.vertices_um, surface.faces, scene.beams, scene.medium.refractive_index,
                            scene.cell.refractive_index, scene.optics, device=args.device)
     result = tracer.trace()
     wall = time.perf_counter() - start
-    out = _out_dir(args, path)
     atomic_write_npz(out / "forces.npz", vertices_um=surface.vertices_um, faces=surface.faces,
                      vertex_force_pN=result.vertex_force_pN, face_traction_Pa=result.face_traction_Pa)
     summary = {
@@ -78,17 +140,17 @@ def cmd_forces(args) -> int:
 
 def cmd_run(args) -> int:
     """The membrane (and, where the scene has beams, the light) to equilibrium or through time."""
+    path, _, scene = _scene_of(args)
+    out = check_out_dir(_out_dir(args, path))
     from .simulation import Simulation
 
-    path = Path(args.scene)
-    scene = load_scene(path, _parse_sets(args.set))
     sim = Simulation(scene, device=args.device, base_dir=path.parent)
-    result = sim.run(out_dir=_out_dir(args, path), quiet=args.quiet)
+    result = sim.run(out_dir=out, quiet=args.quiet)
     if not args.quiet:
         s = result.summary
         print(f"{scene.title}: major axis {s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), "
               f"z extent {s['z_extent_um']:.4f} µm, converged={s['converged']} after {s['steps']} steps; "
-              f"wrote {_out_dir(args, path)}/")
+              f"wrote {out}/")
         fit = s.get("relaxation")
         if fit and "tau_s" in fit:
             taus = ", ".join(f"{t * 1e3:.4g} ± {e * 1e3:.2g} ms" for t, e in zip(fit["tau_s"], fit["tau_err_s"]))
@@ -108,13 +170,13 @@ def cmd_sweep(args) -> int:
     from .scene import parse_value
     from .sweep import PAPER_SEPARATIONS_UM, plan, run_sweep
 
-    path = Path(args.scene)
-    overrides = _parse_sets(args.set)
-    scene = load_scene(path, overrides)
+    path, overrides, scene = _scene_of(args)
     values = [parse_value(v) for v in args.values.split(",")] if args.values else list(PAPER_SEPARATIONS_UM)
     modes = [m.strip() for m in args.modes.split(",")] if args.modes else [scene.solver.mode]
-    out = _out_dir(args, path)
+    out = check_out_dir(_out_dir(args, path))
     tasks = plan(path, args.param, values, modes, out, overrides, device=args.device)
+    for task in tasks:  # every run's scene as a run needs it, before any run starts
+        load_scene(path, task.overrides, check_run=True)
     from .executors import make_runner
 
     with make_runner(args.executor) as runner:
@@ -144,15 +206,15 @@ def _parse_bounds(items: list[str]) -> dict[str, tuple[float, float]]:
 def cmd_fit(args) -> int:
     """Weighted least squares of scene parameters to a measured major-axis curve: fit.json, fit.png;
     several data files (cells) one after another, each into its own folder, and fits.csv."""
+    path, overrides, _ = _scene_of(args)
+    if args.max_nfev is not None and args.max_nfev < 1:
+        raise SceneError("--max-nfev", str(args.max_nfev), "no evaluations allowed", "an integer >= 1")
     from .executors import make_runner
     from .fit import fit, fit_cells, load_data
 
-    path = Path(args.scene)
-    overrides = _parse_sets(args.set)
-    load_scene(path, overrides)
     datas = [load_data(d) for d in args.data]  # every file checked before anything runs
     params = [p.strip() for p in args.params.split(",") if p.strip()]
-    out = _out_dir(args, path)
+    out = check_out_dir(_out_dir(args, path))
     options = {"overrides": overrides, "mode": args.mode, "device": args.device, "bounds": _parse_bounds(args.bounds),
                "diff_step": args.diff_step, "step_tolerance": args.step_tolerance, "max_nfev": args.max_nfev}
     with make_runner(args.executor) as runner:
@@ -182,12 +244,12 @@ def cmd_fit(args) -> int:
 
 def cmd_bench(args) -> int:
     """Speed against accuracy for one scene: bench.csv, bench.json, bench.png."""
+    path, overrides, _ = _scene_of(args)
+    size = "quick" if args.quick else args.size
+    out = check_out_dir(Path(args.out) if args.out else Path("runs") / path.stem / "bench")
     from .bench import run_bench
 
-    path = Path(args.scene)
-    size = "quick" if args.quick else args.size
-    out = Path(args.out) if args.out else Path("runs") / path.stem / "bench"
-    run_bench(path, out, size=size, overrides=_parse_sets(args.set), device=args.device, quiet=args.quiet)
+    run_bench(path, out, size=size, overrides=overrides, device=args.device, quiet=args.quiet)
     return 0
 
 
@@ -195,7 +257,8 @@ EXECUTOR_HELP = "where the independent runs go: local[:N] (N processes; local:1 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="warp-rbc", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="warp-rbc", description=DESCRIPTION, epilog=EPILOG,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"warp-rbc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -204,7 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
                        help="override a scene key (validated like the file); repeatable")
         p.add_argument("--out", help="output folder (default runs/<scene-stem>/)")
-        p.add_argument("--device", default="cpu", help="Warp device: cpu or cuda:0")
+        p.add_argument("--device", default="cpu", help="where the kernels run: cpu (default), cuda or cuda:N")
         p.add_argument("--quiet", action="store_true", help="no progress output")
 
     common(sub.add_parser("run", help="simulate the cell to equilibrium or through time"))

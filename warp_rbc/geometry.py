@@ -148,13 +148,18 @@ def is_convex(vertices_um: np.ndarray, faces: np.ndarray, tol_rel: float = 1e-9)
     return bool(np.all(np.einsum("ij,ij->i", n, d - a) <= tol_rel * scale))
 
 
+def resolve_mesh_path(mesh_file: str | Path, base_dir: str | Path | None = None) -> Path:
+    """A mesh file path relative to the scene file's folder ``base_dir`` (absolute paths as given)."""
+    p = Path(mesh_file)
+    return p if p.is_absolute() or base_dir is None else Path(base_dir) / p
+
+
 def surface_of_cell(cell, base_dir: Path | None = None, source: str = "<scene>") -> Surface:
-    """The rest surface a ``[cell]`` table describes."""
+    """The rest surface a ``[cell]`` table describes (any object with ``shape``, ``radius_um``,
+    ``mesh_level`` and ``mesh_file``: geometry knows no scene code)."""
     if cell.shape == "sphere":
         return icosphere(cell.radius_um, cell.mesh_level)
-    from .scene import resolve_mesh_path
-
-    return load_mesh_file(resolve_mesh_path(cell, base_dir), source=source)
+    return load_mesh_file(resolve_mesh_path(cell.mesh_file, base_dir), source=source, key="cell.mesh_file")
 
 
 def edge_topology(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,9 +1,14 @@
 """Scene files: TOML → frozen dataclasses, layered defaults → preset → file → ``--set`` overrides.
 
-Every table is a frozen dataclass whose fields carry their units, defaults and checks; the loader
-is driven by those fields alone, so a key exists exactly where a field does (DESIGN.md, "Scene
-files"). Every problem is a :class:`SceneError` ``file:table.key: problem; allowed: ...``, raised
-before any work starts.
+Every table is a frozen dataclass whose fields carry their units, defaults, meanings and checks;
+the loader is driven by those fields alone, so a key exists exactly where a field does, and
+``docs/scenes.md`` is rendered from them (``python -m warp_rbc.scenedoc``). Every problem is a
+:class:`SceneError` ``file:table.key: problem; allowed: ...``, raised by the loader before Warp is
+imported or any work starts: each value on its own, keys that contradict each other
+(:func:`check_consistent`) and, with ``check_run`` (the command line always asks for it), every
+combination a simulation cannot run (:func:`check_scene`). This module imports only the
+standard library (the rest surface of a scene with a mesh file or point loads is built with
+NumPy and trimesh by ``warp_rbc.geometry``).
 """
 
 from __future__ import annotations
@@ -16,14 +21,24 @@ from pathlib import Path
 from typing import Any
 
 from .errors import SceneError
+from .registry import CONSTRAINTS, LOAD_KINDS, SCENE_MODES
 
 Vec3 = tuple[float, float, float]
 
+#: integrators that step in physical time (they need a viscous drag)
+PHYSICAL_INTEGRATORS = ("damped", "overdamped")
 
-def _spec(default, *, choices=None, check=None, allowed=None, tokens=()):
-    """A scene key: default, allowed enum ``choices``, predicate ``check`` (with ``allowed`` text),
-    and string ``tokens`` accepted in place of a number (``"auto"``, ``"uniform"``)."""
-    meta = {"choices": choices, "check": check, "allowed": allowed, "tokens": tokens}
+# resource and physics limits of the scene keys (docs/scenes.md lists them with each key)
+MAX_RAYS_PER_BEAM = 10_000_000    # a trace holds a few hundred bytes per ray and per event
+MAX_POWER_MW = 10_000.0           # 10 W at the focus: far above any optical tweezers
+MAX_SEED = 2**31 - 2              # the second beam of a [trap] takes seed + 1
+
+
+def _spec(default, doc: str, *, unit: str | None = None, choices=None, check=None, allowed=None, tokens=()):
+    """A scene key: default, one-line meaning ``doc``, ``unit`` (derived from the key's name when
+    None), allowed enum ``choices``, predicate ``check`` (with ``allowed`` text), and string
+    ``tokens`` accepted in place of a number (``"auto"``, ``"uniform"``)."""
+    meta = {"doc": doc, "unit": unit, "choices": choices, "check": check, "allowed": allowed, "tokens": tokens}
     return field(default=default, metadata=meta)
 
 
@@ -35,147 +50,212 @@ def _non_negative(v):
     return v >= 0
 
 
+def _between(lo, hi, *, integer=False):
+    """A check lo <= v <= hi and its allowed text."""
+    text = f"an integer {lo}..{hi}" if integer else f"{lo:g}..{hi:g}"
+    return dict(check=lambda v: lo <= v <= hi, allowed=text)
+
+
 POS = dict(check=_positive, allowed="a number > 0")
 NONNEG = dict(check=_non_negative, allowed="a number >= 0")
+AT_LEAST_1 = dict(check=lambda v: v >= 1, allowed="an integer >= 1")
+RAYS = dict(check=lambda v: 1 <= v <= MAX_RAYS_PER_BEAM, allowed=f"an integer 1..{MAX_RAYS_PER_BEAM}")
+POWER = dict(check=lambda v: 0 <= v <= MAX_POWER_MW, allowed=f"0..{MAX_POWER_MW:g}")
+SEED = _between(0, MAX_SEED, integer=True)
+INDEX = _between(1.0, 3.0)
+NA_RANGE = dict(check=lambda v: 0 < v < 3.0, allowed="0 < NA < 3 (and below the medium's index)")
+WAVELENGTH = _between(100.0, 20000.0)
+
+# Unit of a key from the end of its name (house style: units in every physical name).
+UNIT_SUFFIXES = (
+    ("_pN_s_per_um", "pN·s/µm"), ("_uN_per_m", "µN/m"), ("_pN_um", "pN·µm"), ("_mPa_s", "mPa·s"),
+    ("_um", "µm"), ("_nm", "nm"), ("_mW", "mW"), ("_Pa", "Pa"), ("_pN", "pN"), ("_s", "s"),
+)
+
+
+def unit_of(name: str, meta: dict | None = None) -> str:
+    """The unit of a scene key: its ``unit=`` if given, else from its name's suffix, else "—"."""
+    if meta and meta.get("unit"):
+        return meta["unit"]
+    for suffix, unit in UNIT_SUFFIXES:
+        if name.endswith(suffix):
+            return unit
+    return "—"
 
 
 @dataclass(frozen=True)
 class CellSpec:
-    shape: str = _spec("sphere", choices=("sphere", "mesh"))
-    radius_um: float = _spec(3.554, **POS)
-    mesh_level: int = _spec(4, check=lambda v: 0 <= v <= 7, allowed="an integer 0..7")
-    mesh_file: str | None = _spec(None)
-    refractive_index: float = _spec(1.378, check=lambda v: 1.0 <= v <= 3.0, allowed="1.0..3.0")
-    viscosity_mPa_s: float = _spec(6.0, **NONNEG)
+    shape: str = _spec("sphere", "rest shape: an icosphere of radius_um, or the closed surface in mesh_file",
+                       choices=("sphere", "mesh"))
+    radius_um: float = _spec(3.554, "radius of the sphere (the swollen cell; the paper's normal cell 3.554 µm)",
+                             **_between(0.1, 100.0))
+    mesh_level: int = _spec(4, "icosphere subdivisions: 10·4^level + 2 vertices (level 6: 40 962)",
+                            **_between(1, 6, integer=True))
+    mesh_file: str | None = _spec(None, "closed, outward-wound .obj/.stl/.ply surface in µm, relative to the "
+                                  'scene file (shape = "mesh")', unit="—", allowed="a path to .obj, .stl or .ply")
+    refractive_index: float = _spec(1.378, "refractive index of the cell's interior", **INDEX)
+    viscosity_mPa_s: float = _spec(6.0, "cytosol viscosity (local drag; time-resolved runs)", **NONNEG)
 
 
 @dataclass(frozen=True)
 class MediumSpec:
-    refractive_index: float = _spec(1.335, check=lambda v: 1.0 <= v <= 3.0, allowed="1.0..3.0")
-    viscosity_mPa_s: float = _spec(1.0, **NONNEG)
+    refractive_index: float = _spec(1.335, "refractive index of the surrounding medium", **INDEX)
+    viscosity_mPa_s: float = _spec(1.0, "medium viscosity: local drag, Stokes drag of a floating cell", **NONNEG)
 
 
 @dataclass(frozen=True)
 class MembraneSpec:
-    model: str = _spec("hookean", choices=("linear", "hookean", "springs"))
-    Eh_uN_per_m: float = _spec(15.99, **POS)
-    poisson_ratio: float = _spec(0.5, check=lambda v: -1.0 < v < 1.0, allowed="-1 < ν < 1")
-    bending_modulus_pN_um: float = _spec(0.2, **NONNEG)
-    viscosity_pN_s_per_um: float = _spec(0.0, **NONNEG)
-    spring_law: str = _spec("linear", choices=("linear", "wlc"))
-    area_modulus_uN_per_m: float = _spec(0.0, **NONNEG)
-    global_area_modulus_uN_per_m: float = _spec(0.0, **NONNEG)
+    model: str = _spec("hookean", "in-plane law: small-strain triangles, St Venant–Kirchhoff, or edge springs",
+                       choices=("linear", "hookean", "springs"))
+    Eh_uN_per_m: float = _spec(15.99, "2D Young's modulus Eh (µN/m = pN/µm; the paper's normal cell 15.99)",
+                               check=lambda v: 0 < v <= 1e6, allowed="0 < Eh <= 1e6")
+    poisson_ratio: float = _spec(0.5, "2D Poisson ratio ν (linear and hookean; springs have ν = 1/3)",
+                                 check=lambda v: -1.0 < v < 1.0, allowed="-1 < ν < 1")
+    bending_modulus_pN_um: float = _spec(0.2, "bending modulus κ (0: no bending; the result then depends on "
+                                         "the mesh)", **NONNEG)
+    viscosity_pN_s_per_um: float = _spec(0.0, "surface viscosity η_m (Kelvin–Voigt; > 0: physical time, "
+                                         "retardation time η_m/μ)", **NONNEG)
+    spring_law: str = _spec("linear", 'force law of the edge springs (model = "springs")', choices=("linear", "wlc"))
+    area_modulus_uN_per_m: float = _spec(0.0, 'extra local area stiffness of each triangle (model = "springs")',
+                                         **NONNEG)
+    global_area_modulus_uN_per_m: float = _spec(0.0, "stiffness of the total area (0: off), any model", **NONNEG)
 
 
 @dataclass(frozen=True)
 class VolumeSpec:
-    mode: str = _spec("conserved", choices=("conserved", "penalty", "free"))
-    bulk_modulus_Pa: float = _spec(0.0, **NONNEG)
+    mode: str = _spec("conserved", "enclosed volume: projected each step, a penalty, or free",
+                      choices=("conserved", "penalty", "free"))
+    bulk_modulus_Pa: float = _spec(0.0, 'bulk modulus of the penalty (mode = "penalty" needs > 0)', **NONNEG)
 
 
 @dataclass(frozen=True)
 class ConstraintsSpec:
-    mode: str = _spec("poles", choices=("poles", "free", "trap"))
+    mode: str = _spec("poles", "rigid motion: six axis points slide on their axes, removed, or a cell floating "
+                      "in the trap", choices=tuple(CONSTRAINTS))
 
 
 FILL = dict(check=_positive, allowed='a number > 0 or "uniform"', tokens=("uniform",))
 POLARIZATIONS = ("x", "y", "circular", "unpolarized")
 MAPPINGS = ("sine", "tangent")
+NONZERO = dict(check=lambda v: math.hypot(*v) > 0, allowed="a non-zero vector")
 
 
 @dataclass(frozen=True)
 class TimelinePoint:
     """One point of a beam schedule; unset quantities hold their previous value."""
 
-    t_s: float = _spec(0.0, **NONNEG)
-    separation_um: float | None = _spec(None, **NONNEG)
-    power_mW: float | None = _spec(None, **NONNEG)
-    center_um: Vec3 | None = _spec(None)  # midpoint of the foci: moves the trap
-    interpolation: str = _spec("step", choices=("step", "linear"))
+    t_s: float = _spec(0.0, "time of the point (strictly after the previous point)", **NONNEG)
+    separation_um: float | None = _spec(None, "separation of the foci reached at t_s (unset: held)", **NONNEG)
+    power_mW: float | None = _spec(None, "power of each beam reached at t_s (0: light off; unset: held)", **POWER)
+    center_um: Vec3 | None = _spec(None, "midpoint of the foci reached at t_s (moves the trap; unset: held)")
+    interpolation: str = _spec("step", "how the values are reached from the previous point: at t_s, or a "
+                               "linear ramp", choices=("step", "linear"))
 
 
 @dataclass(frozen=True)
 class TrapSpec:
     """The paper's dual trap: two beams along +z with foci at center ± (separation/2, 0, 0)."""
 
-    separation_um: float = _spec(5.07, **NONNEG)
-    center_um: Vec3 = _spec((0.0, 0.0, 0.0))
-    power_mW: float = _spec(89.0, **NONNEG)
-    NA: float = _spec(1.25, **POS)
-    wavelength_nm: float = _spec(1064.0, **POS)
-    fill_factor: float | str = _spec(1.0, **FILL)
-    aperture_mapping: str = _spec("sine", choices=MAPPINGS)
+    separation_um: float = _spec(5.07, "distance D between the two foci, along x", **NONNEG)
+    center_um: Vec3 = _spec((0.0, 0.0, 0.0), "midpoint of the foci at t = 0")
+    power_mW: float = _spec(89.0, "power of each beam at its focus", **POWER)
+    NA: float = _spec(1.25, "numerical aperture of each beam's objective (below the medium's index)",
+                      unit="—", **NA_RANGE)
+    wavelength_nm: float = _spec(1064.0, "vacuum wavelength (recorded; ray optics is scale-free)", **WAVELENGTH)
+    fill_factor: float | str = _spec(1.0, "aperture radius / Gaussian waist of the incident beam, or a uniformly "
+                                     "filled aperture", **FILL)
+    aperture_mapping: str = _spec("sine", "aperture radius ↔ ray angle: r ∝ sin θ (aplanatic) or tan θ",
+                                  choices=MAPPINGS)
     polarizations: tuple[str, ...] = _spec(
-        ("x", "y"),
+        ("x", "y"), "polarization of the beam at −D/2 and of the beam at +D/2",
         check=lambda v: len(v) == 2 and all(p in POLARIZATIONS for p in v),
         allowed=f"two of {', '.join(POLARIZATIONS)}",
     )
-    rays_per_beam: int = _spec(20000, check=lambda v: v >= 1, allowed="an integer >= 1")
-    seed: int = _spec(0)
-    jitter: bool = _spec(False)
-    timeline: tuple[TimelinePoint, ...] = _spec(())
+    rays_per_beam: int = _spec(20000, "rays sampled on each beam's aperture grid", **RAYS)
+    seed: int = _spec(0, "seed of the jitter (the beam at +D/2 takes seed + 1)", **SEED)
+    jitter: bool = _spec(False, "seeded random offsets of the rays inside their grid cells")
+    timeline: tuple[TimelinePoint, ...] = _spec((), "beam schedule: [[trap.timeline]] points (physical time)")
 
 
 @dataclass(frozen=True)
 class BeamSpec:
-    """One focused Gaussian beam (PHYSICS.md §3)."""
+    """One focused Gaussian beam (README, "What it computes")."""
 
-    focus_um: Vec3 = _spec((0.0, 0.0, 0.0))
-    direction: Vec3 = _spec((0.0, 0.0, 1.0), check=lambda v: math.hypot(*v) > 0, allowed="a non-zero vector")
-    power_mW: float = _spec(89.0, **NONNEG)
-    NA: float = _spec(1.25, **POS)
-    wavelength_nm: float = _spec(1064.0, **POS)
-    fill_factor: float | str = _spec(1.0, **FILL)
-    aperture_mapping: str = _spec("sine", choices=MAPPINGS)
-    polarization: str = _spec("x", choices=POLARIZATIONS)
-    rays: int = _spec(20000, check=lambda v: v >= 1, allowed="an integer >= 1")
-    seed: int = _spec(0)
-    jitter: bool = _spec(False)
+    focus_um: Vec3 = _spec((0.0, 0.0, 0.0), "position of the focus")
+    direction: Vec3 = _spec((0.0, 0.0, 1.0), "propagation direction (normalized)", **NONZERO)
+    power_mW: float = _spec(89.0, "power at the focus", **POWER)
+    NA: float = _spec(1.25, "numerical aperture of the objective (below the medium's index)", unit="—", **NA_RANGE)
+    wavelength_nm: float = _spec(1064.0, "vacuum wavelength (recorded; ray optics is scale-free)", **WAVELENGTH)
+    fill_factor: float | str = _spec(1.0, "aperture radius / Gaussian waist, or a uniformly filled aperture", **FILL)
+    aperture_mapping: str = _spec("sine", "aperture radius ↔ ray angle: r ∝ sin θ (aplanatic) or tan θ",
+                                  choices=MAPPINGS)
+    polarization: str = _spec("x", "polarization of the beam", choices=POLARIZATIONS)
+    rays: int = _spec(20000, "rays sampled on the aperture grid", **RAYS)
+    seed: int = _spec(0, "seed of the jitter", **SEED)
+    jitter: bool = _spec(False, "seeded random offsets of the rays inside their grid cells")
 
 
 @dataclass(frozen=True)
 class OpticsSpec:
-    max_events: int = _spec(6, check=lambda v: 1 <= v <= 32, allowed="an integer 1..32")
-    min_power_fraction: float = _spec(1e-4, check=lambda v: 0 <= v < 1, allowed="0 <= f < 1")
+    model: str = _spec("ray", 'radiation stress: the ray tracer, or "wave" (Lorenz–Mie stress of a sphere; '
+                       'analytic or static mode only)', choices=("ray", "wave"))
+    max_events: int = _spec(6, "interface events followed per ray path (refractions and reflections)",
+                            **_between(1, 32, integer=True))
+    min_power_fraction: float = _spec(1e-4, "a branch below this fraction of its ray's power is dropped",
+                                      check=lambda v: 0 <= v < 1, allowed="0 <= f < 1")
 
 
 @dataclass(frozen=True)
 class SolverSpec:
-    preset: str = _spec("balanced", choices=("fast", "balanced", "accurate"))
-    mode: str = _spec("dynamic", choices=("analytic", "static", "iterative", "dynamic"))
-    integrator: str = _spec("fire", choices=("fire", "damped", "overdamped"))
-    retrace_every: int = _spec(20, check=lambda v: v >= 1, allowed="an integer >= 1")
-    retrace_displacement_fraction: float = _spec(0.0, **NONNEG)
-    force_tolerance: float = _spec(1e-5, **POS)
-    shape_tolerance: float = _spec(1e-5, **POS)
-    relaxation: float | str = _spec(1.0, check=lambda v: 0 < v <= 1, allowed='0 < r <= 1 or "aitken"', tokens=("aitken",))
-    max_steps: int = _spec(200000, check=lambda v: v >= 1, allowed="an integer >= 1")
-    dt_s: float | str = _spec("auto", check=_positive, allowed='a number > 0 or "auto"', tokens=("auto",))
-    mass_scale: float = _spec(1.0, **POS)  # numerical mass / enclosed fluid's, with membrane viscosity
-    net_force_tolerance: float = _spec(1e-5, **POS)  # floating cell: |net optical force| / (n_medium ΣP/c)
-    duration_s: float = _spec(0.0, **NONNEG)  # physical time: stop at this time (0: when settled)
+    preset: str = _spec("balanced", "resolution and tolerances for the keys the scene leaves unset (table below)",
+                        choices=("fast", "balanced", "accurate"))
+    mode: str = _spec("dynamic", "coupling of light and membrane: membrane theory of the sphere, dead load, "
+                      "retrace loop, or retraced while moving", choices=SCENE_MODES)
+    integrator: str = _spec("fire", "FIRE to equilibrium, or physical time: damped (with mass) or overdamped",
+                            choices=("fire", *PHYSICAL_INTEGRATORS))
+    retrace_every: int = _spec(20, "dynamic mode: steps between retraces", **AT_LEAST_1)
+    retrace_displacement_fraction: float = _spec(0.0, "dynamic mode: also retrace when a vertex moved this "
+                                                 "fraction of a mean edge (0: off)", **NONNEG)
+    force_tolerance: float = _spec(1e-5, "settled when the residual force is below this fraction of the load",
+                                   **POS)
+    shape_tolerance: float = _spec(1e-5, "settled when the extents change by less than this fraction", **POS)
+    relaxation: float | str = _spec(1.0, "iterative mode: under-relaxation of the retrace loop, or Aitken's",
+                                    check=lambda v: 0 < v <= 1, allowed='0 < r <= 1 or "aitken"', tokens=("aitken",))
+    max_steps: int = _spec(200000, "most time steps of a run", **AT_LEAST_1)
+    dt_s: float | str = _spec("auto", "time step (auto: from the measured stability limit; an explicit value "
+                              "above it is refused)", check=_positive, allowed='a number > 0 or "auto"',
+                              tokens=("auto",))
+    mass_scale: float = _spec(1.0, "damped integrator with membrane viscosity: numerical mass / enclosed fluid's",
+                              **POS)
+    net_force_tolerance: float = _spec(1e-5, "floating cell: settled when |net optical force| < this × n·ΣP/c",
+                                       **POS)
+    duration_s: float = _spec(0.0, "physical time: stop at this time (0: when settled)", **NONNEG)
 
 
 @dataclass(frozen=True)
 class LoadSpec:
-    """A prescribed outward traction (Pa) or a point force (pN) spread over nearby vertices."""
+    """A prescribed outward traction (Pa), a point force (pN) spread over nearby vertices, or a body
+    force (pN) spread over all vertices by their lumped mass."""
 
-    kind: str = _spec("uniform", choices=("uniform", "cos2", "legendre", "point"))
-    amplitude_Pa: float = _spec(0.0)
-    axis: Vec3 = _spec((0.0, 0.0, 1.0), check=lambda v: math.hypot(*v) > 0, allowed="a non-zero vector")
-    degree: int = _spec(2, check=lambda v: 0 <= v <= 64, allowed="an integer 0..64")
-    position_um: Vec3 = _spec((0.0, 0.0, 0.0))
-    force_pN: Vec3 = _spec((0.0, 0.0, 0.0))
-    radius_um: float = _spec(0.5, **POS)
+    kind: str = _spec("uniform", "traction a, a·cos²θ, a·P_n(cos θ) about axis, a point force, or a body force",
+                      choices=tuple(LOAD_KINDS))
+    amplitude_Pa: float = _spec(0.0, "amplitude a of the outward normal traction")
+    axis: Vec3 = _spec((0.0, 0.0, 1.0), "axis of θ (cos2, legendre)", **NONZERO)
+    degree: int = _spec(2, "degree n of the Legendre load", **_between(0, 64, integer=True))
+    position_um: Vec3 = _spec((0.0, 0.0, 0.0), "point load: centre of the vertices that share the force")
+    force_pN: Vec3 = _spec((0.0, 0.0, 0.0), "point load: total force, shared equally; body: total force, "
+                           "spread by the vertices' lumped mass")
+    radius_um: float = _spec(0.5, "point load: the vertices within this distance of position_um share it "
+                             "(at least one must be)", **POS)
 
 
 @dataclass(frozen=True)
 class OutputSpec:
-    usd: bool = _spec(True)
-    frame_every: int = _spec(50, check=lambda v: v >= 1, allowed="an integer >= 1")
-    checkpoint_every: int = _spec(20, check=lambda v: v >= 1, allowed="an integer >= 1")
-    plots: bool = _spec(True)
-    slow_motion: float = _spec(1.0, **POS)  # USD playback: viewer seconds per simulated second
+    usd: bool = _spec(True, "write the USD animation cell.usdc")
+    frame_every: int = _spec(50, "steps between history rows and USD frames", **AT_LEAST_1)
+    checkpoint_every: int = _spec(20, "history rows between checkpoints written to disk", **AT_LEAST_1)
+    plots: bool = _spec(True, "write the figures")
+    slow_motion: float = _spec(1.0, "USD playback: viewer seconds per simulated second", **POS)
 
 
 TABLES: dict[str, type] = {
@@ -209,6 +289,28 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 }
 
 
+def preset_values(name: str, has_trap: bool, n_beams: int, mesh_level: bool = True) -> dict[str, Any]:
+    """A preset as dotted scene keys for a scene of that layout: ``trap.rays_per_beam`` stays on a
+    [trap], becomes ``beams.<i>.rays`` for each of ``n_beams`` [[beams]] entries, and is dropped
+    without beams (a preset never creates a [trap]); ``mesh_level=False`` leaves out
+    ``cell.mesh_level`` (a mesh-file cell has no level to set)."""
+    out: dict[str, Any] = {}
+    for table, values in PRESETS[name].items():
+        for key, value in values.items():
+            if table == "trap" and key == "rays_per_beam":
+                if has_trap:
+                    out["trap.rays_per_beam"] = value
+                else:
+                    out.update({f"beams.{i}.rays": value for i in range(n_beams)})
+            elif table == "trap" and not has_trap:
+                continue
+            elif table == "cell" and key == "mesh_level" and not mesh_level:
+                continue
+            else:
+                out[f"{table}.{key}"] = value
+    return out
+
+
 @dataclass(frozen=True)
 class Scene:
     """A validated scene. ``beams`` is always the resolved beam list ([trap] expanded at t = 0)."""
@@ -227,26 +329,42 @@ class Scene:
     output: OutputSpec
     source: str = "<scene>"
 
+    @property
+    def coupling_mode(self) -> str:
+        """How the run couples light and membrane: ``solver.mode`` when the scene has beams, else
+        ``"equilibrium"`` (the membrane under its prescribed loads alone)."""
+        return self.solver.mode if self.beams else "equilibrium"
+
+    @property
+    def floating(self) -> bool:
+        """True for a cell floating in the trap (``constraints.mode = "trap"``)."""
+        return self.constraints.mode == "trap"
+
     def to_dict(self) -> dict[str, Any]:
         """The resolved scene as TOML-ready data (the input form: [trap] or [[beams]], no Nones)."""
         out: dict[str, Any] = {"title": self.title}
         for name in TABLES:
             spec = getattr(self, name)
             if spec is not None:
-                out[name] = _plain(asdict(spec))
+                out[name] = plain_data(asdict(spec), drop_empty=True)
         if self.trap is None and self.beams:
-            out["beams"] = [_plain(asdict(b)) for b in self.beams]
+            out["beams"] = [plain_data(asdict(b), drop_empty=True) for b in self.beams]
         if self.loads:
-            out["loads"] = [_plain(asdict(x)) for x in self.loads]
+            out["loads"] = [plain_data(asdict(x), drop_empty=True) for x in self.loads]
         return out
 
 
-def _plain(value):
-    """Drop Nones and turn tuples into lists (TOML has no null)."""
+def plain_data(value, *, drop_empty: bool = False):
+    """Data for TOML, JSON or USD metadata: Nones dropped (TOML has no null), tuples and NumPy
+    arrays as lists, NumPy scalars as Python numbers, keys as strings; ``drop_empty`` also drops
+    empty tuples and lists from tables."""
     if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items() if v is not None and v != ()}
+        return {str(k): plain_data(v, drop_empty=drop_empty) for k, v in value.items()
+                if v is not None and not (drop_empty and isinstance(v, (tuple, list)) and len(v) == 0)}
+    if type(value).__module__ == "numpy" and hasattr(value, "tolist"):  # ndarray or NumPy scalar
+        return plain_data(value.tolist(), drop_empty=drop_empty)
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [plain_data(v, drop_empty=drop_empty) for v in value if v is not None]
     return value
 
 
@@ -271,28 +389,52 @@ def beams_of_trap(trap: TrapSpec, separation_um: float | None = None, power_mW: 
 # ----------------------------------------------------------------------------------- loading
 
 
-def load_scene(path: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
+def load_scene(path: str | Path, overrides: dict[str, Any] | None = None, *, check_run: bool = False) -> Scene:
     """Read, layer and validate a scene file. ``overrides`` maps dotted keys to values (a string
-    value is parsed as a TOML value, falling back to a bare string, as ``--set`` gives it)."""
+    value is parsed as a TOML value, falling back to a bare string, as ``--set`` gives it).
+    ``check_run``: also refuse the combinations of keys a simulation cannot run
+    (:func:`check_scene`; the command line always asks for it, ``Simulation`` checks them too)."""
     path = Path(path)
     source = str(path)
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise SceneError(source, "", "file not found") from None
+    except IsADirectoryError:
+        raise SceneError(source, "", "is a folder, not a scene file", "a TOML file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise SceneError(source, "", f"cannot read the file ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(source, "", f"not valid TOML ({exc})") from None
-    return scene_from_dict(raw, source=source, overrides=overrides, base_dir=path.parent)
+    return scene_from_dict(raw, source=source, overrides=overrides, base_dir=path.parent, check_run=check_run)
 
 
 def scene_from_dict(raw: dict[str, Any], source: str = "<scene>", overrides: dict[str, Any] | None = None,
-                    base_dir: Path | None = None) -> Scene:
-    """Validate a scene given as nested data (the parsed TOML); see :func:`load_scene`."""
+                    base_dir: Path | None = None, *, check_run: bool = False) -> Scene:
+    """Validate a scene given as nested data (the parsed TOML); see :func:`load_scene`. Every value
+    on its own and the scene's consistency (:func:`check_consistent`); with ``check_run`` also
+    what a run needs (:func:`check_scene`). A value given by an override is reported as coming
+    from ``--set``."""
     raw = _deepcopy(raw)
+    overridden: dict[str, str] = {}
     for dotted, value in (overrides or {}).items():
         _apply_override(raw, dotted, value, f"{source} (--set {dotted})")
+        overridden[_bracketed(dotted)] = dotted
+    try:
+        scene = _build_scene(raw, source)
+        surface = check_consistent(scene, base_dir)
+        if check_run:
+            check_scene(scene, base_dir, surface=surface)
+    except SceneError as exc:
+        dotted = next((d for k, d in overridden.items() if exc.key == k or exc.key.startswith(k + ".")), None)
+        if dotted is None or exc.source != source:
+            raise
+        raise type(exc)(f"{source} (--set {dotted})", exc.key, exc.problem, exc.allowed) from None
+    return scene
+
+
+def _build_scene(raw: dict[str, Any], source: str) -> Scene:
+    """Every table and array from the raw data, each value checked on its own."""
     for key in raw:
         if key not in TABLES and key not in ARRAYS and key != "title":
             raise SceneError(source, key, "unknown table or key", ", ".join(["title", *TABLES, *ARRAYS]))
@@ -314,64 +456,164 @@ def scene_from_dict(raw: dict[str, Any], source: str = "<scene>", overrides: dic
             raise SceneError(source, name, "expected an array of tables", f"[[{name}]] entries")
         arrays[name] = tuple(_build(cls, x, source, f"{name}[{i}]") for i, x in enumerate(items))
 
-    trap, medium, cell = specs["trap"], specs["medium"], specs["cell"]
+    trap = specs["trap"]
     if trap is not None and arrays["beams"]:
         raise SceneError(source, "beams", "both [trap] and [[beams]] given", "one of them")
     if "beams" in raw and not arrays["beams"]:
         raise SceneError(source, "beams", "empty beam list", "at least one [[beams]] table")
     beams = beams_of_trap(trap) if trap is not None else arrays["beams"]
-    _check_physics(source, specs, beams, medium, cell, base_dir)
     return Scene(title=title, beams=beams, loads=arrays["loads"], source=source, **specs)
 
 
 def _apply_preset(raw: dict) -> None:
-    """Fill the keys the scene leaves unset from its ``solver.preset`` (default "balanced"). A
-    preset never creates a [trap]: its ``trap.rays_per_beam`` goes to the trap the scene has, or
-    as ``rays`` to each [[beams]] entry."""
+    """Fill the keys the scene leaves unset from its ``solver.preset`` (default "balanced"),
+    laid out for the scene's [trap] or [[beams]] by :func:`preset_values`."""
     solver = raw.get("solver")
     preset = solver.get("preset", "balanced") if isinstance(solver, dict) else "balanced"
-    for table, values in PRESETS.get(preset, {}).items():
-        if table == "trap":
-            if isinstance(raw.get("trap"), dict):
-                dests = [(raw["trap"], values)]
-            else:
-                beams = raw.get("beams") if isinstance(raw.get("beams"), list) else []
-                dests = [(b, {"rays": values["rays_per_beam"]}) for b in beams
-                         if isinstance(b, dict) and "rays_per_beam" in values]
-        else:
-            dests = [(raw.setdefault(table, {}), values)]
-        for dest, vals in dests:
-            if isinstance(dest, dict):
-                for k, v in vals.items():
-                    dest.setdefault(k, v)
+    if not isinstance(preset, str) or preset not in PRESETS:
+        return  # the loader refuses the value itself
+    beams = raw.get("beams") if isinstance(raw.get("beams"), list) else []
+    for dotted, value in preset_values(preset, isinstance(raw.get("trap"), dict), len(beams)).items():
+        *path, key = dotted.split(".")
+        node: Any = raw
+        for part in path:
+            node = node[int(part)] if isinstance(node, list) else node.setdefault(part, {})
+            if not isinstance(node, (dict, list)):
+                break
+        if isinstance(node, dict):
+            node.setdefault(key, value)
 
 
-def _check_physics(source, specs, beams, medium, cell, base_dir):
-    """Cross-key checks: impossible physics is refused before anything runs."""
-    trap = specs["trap"]
-    for i, b in enumerate(beams):
+# ------------------------------------------------------------------------------ cross-key checks
+
+
+def check_consistent(scene: Scene, base_dir: Path | str | None = None):
+    """Keys that contradict each other, refused by every load: a beam's NA at or above the
+    medium's index, a schedule out of time order, a penalty without a modulus, a mesh cell
+    without a readable closed mesh. Returns the rest surface when it had to read one."""
+    source, cell, trap = scene.source, scene.cell, scene.trap
+    for i, b in enumerate(scene.beams):
         key = "trap.NA" if trap is not None else f"beams[{i}].NA"
-        if b.NA >= medium.refractive_index:
-            raise SceneError(source, key, f"NA {b.NA} >= medium refractive index {medium.refractive_index}",
-                             f"NA < {medium.refractive_index}")
+        n = scene.medium.refractive_index
+        if b.NA >= n:
+            raise SceneError(source, key, f"NA {b.NA} >= medium refractive index {n}", f"NA < {n}")
     if trap is not None:
-        times = [p.t_s for p in trap.timeline]
-        if any(b <= a for a, b in zip(times, times[1:])):
-            raise SceneError(source, "trap.timeline", "t_s values not strictly increasing", "increasing times")
-    if specs["volume"].mode == "penalty" and specs["volume"].bulk_modulus_Pa <= 0:
+        check_timeline_order(trap, source)
+    if scene.volume.mode == "penalty" and scene.volume.bulk_modulus_Pa <= 0:
         raise SceneError(source, "volume.bulk_modulus_Pa", "penalty mode needs a bulk modulus", "a number > 0")
     if cell.shape == "mesh":
         if not cell.mesh_file:
             raise SceneError(source, "cell.mesh_file", 'shape = "mesh" needs a mesh file', "a path to .obj, .stl or .ply")
-        from .geometry import load_mesh_file  # geometry imports no scene code: no cycle
+        from .geometry import surface_of_cell
 
-        load_mesh_file(resolve_mesh_path(cell, base_dir), source=source, key="cell.mesh_file")
+        return surface_of_cell(cell, base_dir, source)
+    return None
 
 
-def resolve_mesh_path(cell: CellSpec, base_dir: Path | None) -> Path:
-    """A mesh file path relative to the scene file's folder."""
-    p = Path(cell.mesh_file)
-    return p if p.is_absolute() or base_dir is None else base_dir / p
+def check_scene(scene: Scene, base_dir: Path | str | None = None, surface=None) -> None:
+    """What a run of the scene needs, refused before anything is built (Warp is not imported):
+    the wave stress on a sphere in the analytic or static coupling; a floating cell or a beam
+    schedule in physical time (beams, dynamic mode, damped/overdamped integrator, a medium
+    viscosity); the analytic mode on a sphere; every point load reaching a vertex of the rest
+    shape; a drag for the explicit damped/overdamped integrators. Builds the rest surface
+    (NumPy, trimesh) only for point loads, unless ``surface`` (a ``geometry.Surface``) is given."""
+    source, cell = scene.source, scene.cell
+    _check_optics_model(scene)
+    _check_time_resolved(scene)
+    if scene.coupling_mode == "analytic" and cell.shape != "sphere":
+        raise SceneError(source, "solver.mode", "analytic mode is the membrane theory of a sphere",
+                         'cell.shape = "sphere", or another mode')
+    points = [(i, spec) for i, spec in enumerate(scene.loads) if spec.kind == "point"]
+    if points:
+        if surface is None:
+            from .geometry import surface_of_cell
+
+            surface = surface_of_cell(cell, Path(base_dir) if base_dir is not None else None, source)
+        for i, spec in points:
+            check_point_load(spec, surface.vertices_um, source, i)
+    _check_drag(scene)
+
+
+def check_timeline_order(trap: TrapSpec, source: str = "<scene>") -> None:
+    """The points of a beam schedule in strictly increasing time (the first may be at 0)."""
+    for i in range(1, len(trap.timeline)):
+        before, t = trap.timeline[i - 1].t_s, trap.timeline[i].t_s
+        if t <= before:
+            raise SceneError(source, f"trap.timeline[{i}].t_s", f"{t} s is not after the previous point "
+                             f"({before} s)", "times in increasing order")
+
+
+def point_load_vertices(spec: LoadSpec, vertices_um) -> tuple[list[int], float]:
+    """Indices of the rest vertices within ``spec.radius_um`` of ``spec.position_um`` (µm) and the
+    distance to the nearest vertex."""
+    import numpy as np
+
+    d = np.linalg.norm(np.asarray(vertices_um, dtype=np.float64) - np.asarray(spec.position_um), axis=1)
+    return np.flatnonzero(d <= spec.radius_um).tolist(), float(d.min())
+
+
+def check_point_load(spec: LoadSpec, vertices_um, source: str = "<scene>", index: int = 0) -> None:
+    """A point load must reach at least one vertex of the rest shape."""
+    idx, nearest = point_load_vertices(spec, vertices_um)
+    if not idx:
+        raise SceneError(source, f"loads[{index}].radius_um",
+                         f"no vertex within {spec.radius_um} µm of {list(spec.position_um)} "
+                         f"(nearest at {nearest:.4g} µm)", f"a radius >= {nearest:.4g}")
+
+
+def _check_optics_model(scene: Scene) -> None:
+    """The wave (Lorenz–Mie) stress is of the undeformed sphere: the couplings that retrace the
+    deforming mesh stay ray-traced."""
+    if scene.optics.model != "wave":
+        return
+    if scene.cell.shape != "sphere":
+        raise SceneError(scene.source, "optics.model", "the wave (Lorenz–Mie) stress is of a sphere",
+                         'cell.shape = "sphere", or model = "ray"')
+    if scene.solver.mode not in ("analytic", "static"):
+        raise SceneError(scene.source, "optics.model", f"the wave stress is of the undeformed sphere (solver mode "
+                         f"{scene.solver.mode!r} retraces the deforming mesh)",
+                         'solver.mode = "analytic" | "static", or model = "ray"')
+
+
+def _physical(scene: Scene) -> bool:
+    sv = scene.solver
+    return sv.mode == "dynamic" and sv.integrator in PHYSICAL_INTEGRATORS
+
+
+def _check_time_resolved(scene: Scene) -> None:
+    """A floating cell and a beam schedule need physical time with the light retraced."""
+    sv, src = scene.solver, scene.source
+    if scene.floating:
+        if not scene.beams:
+            raise SceneError(src, "constraints.mode", "a cell floating in the trap needs beams",
+                             'a [trap] or [[beams]], or mode = "poles" | "free"')
+        if not _physical(scene):
+            raise SceneError(src, "constraints.mode", "a floating cell moves in physical time under the light "
+                             f"retraced on its moving surface (solver mode {sv.mode!r}, integrator {sv.integrator!r})",
+                             'solver.mode = "dynamic" with integrator = "damped" | "overdamped"')
+        if scene.medium.viscosity_mPa_s <= 0:
+            raise SceneError(src, "medium.viscosity_mPa_s", "a floating cell needs the medium's Stokes drag",
+                             "a viscosity > 0")
+    if scene.trap is not None and scene.trap.timeline and not _physical(scene):
+        raise SceneError(src, "trap.timeline", f"a beam schedule runs in physical time (solver mode {sv.mode!r}, "
+                         f"integrator {sv.integrator!r})",
+                         'solver.mode = "dynamic" with integrator = "damped" | "overdamped"')
+
+
+def _check_drag(scene: Scene) -> None:
+    """The explicit damped/overdamped integrators (no membrane viscosity, not floating) step the
+    local drag of the fluids, γ ∝ η_medium + η_cytosol: it must not vanish."""
+    integrator = scene.solver.integrator
+    if scene.coupling_mode == "analytic" or integrator not in PHYSICAL_INTEGRATORS:
+        return
+    if scene.membrane.viscosity_pN_s_per_um > 0 or scene.floating:
+        return
+    if scene.medium.viscosity_mPa_s + scene.cell.viscosity_mPa_s <= 0:
+        raise SceneError(scene.source, "medium.viscosity_mPa_s", f"the {integrator} integrator needs a viscous drag "
+                         "(medium + cytosol viscosity is 0)", "a viscosity > 0")
+
+
+# ------------------------------------------------------------------------------ values one by one
 
 
 def _build(cls, values, source: str, where: str):
@@ -477,6 +719,14 @@ def parse_value(text: str):
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+def _bracketed(dotted: str) -> str:
+    """``beams.0.rays`` → ``beams[0].rays``: an override's key as the loader's messages name it."""
+    out = ""
+    for part in dotted.split("."):
+        out += f"[{part}]" if part.isdigit() and out else (f".{part}" if out else part)
+    return out
 
 
 def _typename(v) -> str:

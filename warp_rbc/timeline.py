@@ -10,8 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import SceneError
-from .scene import BeamSpec, TrapSpec, beams_of_trap
+from .scene import BeamSpec, TrapSpec, beams_of_trap, check_timeline_order
 
 
 @dataclass(frozen=True)
@@ -25,11 +24,9 @@ class BeamTimeline:
 
     @classmethod
     def of_trap(cls, trap: TrapSpec, source: str = "<scene>") -> BeamTimeline:
+        check_timeline_order(trap, source)  # the loader's check, for a trap built in code
         times, values, linear = [0.0], [[trap.separation_um, trap.power_mW, *trap.center_um]], [False]
-        for i, p in enumerate(trap.timeline):
-            if p.t_s < times[-1]:
-                raise SceneError(source, f"trap.timeline[{i}].t_s", f"{p.t_s} s comes before the previous point "
-                                 f"({times[-1]} s)", "times in increasing order")
+        for p in trap.timeline:
             prev = values[-1]
             sep = prev[0] if p.separation_um is None else p.separation_um
             power = prev[1] if p.power_mW is None else p.power_mW

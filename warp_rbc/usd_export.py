@@ -46,6 +46,7 @@ import numpy as np
 
 from .geometry import vertex_normals_areas
 from .io import atomic_write
+from .scene import plain_data
 
 COLORMAP = "viridis"
 FOCUS_RADIUS_UM = 0.25
@@ -64,19 +65,6 @@ def _pxr():
 
 
 # ----------------------------------------------------------------------------- customLayerData
-
-
-def _plain(value: Any) -> Any:
-    """Python/numpy data with Nones dropped, tuples and arrays as lists, numpy scalars as Python."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items() if v is not None}
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value if v is not None]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def to_vt_dictionary(value: dict) -> dict:
@@ -105,7 +93,7 @@ def to_vt_dictionary(value: dict) -> dict:
             return v
         return str(v)
 
-    return conv(_plain(value))
+    return conv(plain_data(value))
 
 
 # ----------------------------------------------------------------------------- colours
@@ -186,7 +174,7 @@ class UsdRecorder:
         stage.SetDefaultPrim(world.GetPrim())
 
         scene = scene_dict.to_dict() if hasattr(scene_dict, "to_dict") else (scene_dict or {})
-        scene = _plain(scene)
+        scene = plain_data(scene)
         data: dict[str, Any] = {
             "generator": "warp_rbc",
             "version": str(version),
