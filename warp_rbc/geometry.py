@@ -119,7 +119,7 @@ def mean_edge_length_um(vertices_um: np.ndarray, faces: np.ndarray) -> float:
 
 def axis_pole_vertices(vertices_um: np.ndarray, center_um=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, float]:
     """The six vertices nearest the points where ±x, ±y, ±z from ``center_um`` pierce the surface
-    (PHYSICS.md §2), in the order +x, −x, +y, −y, +z, −z, and the largest angle (rad) between a
+    (docs/physics.md §2), in the order +x, −x, +y, −y, +z, −z, and the largest angle (rad) between a
     chosen vertex and its axis (0 on an icosphere of level ≥ 1)."""
     rel = np.asarray(vertices_um, dtype=np.float64) - np.asarray(center_um)
     unit = rel / np.linalg.norm(rel, axis=1)[:, None]

@@ -29,7 +29,7 @@ Vec3 = tuple[float, float, float]
 PHYSICAL_INTEGRATORS = ("damped", "overdamped")
 
 # resource and physics limits of the scene keys (docs/scenes.md lists them with each key)
-MAX_RAYS_PER_BEAM = 10_000_000    # a trace holds a few hundred bytes per ray and per event
+MAX_RAYS_PER_BEAM = 10_000_000    # ≈ 300 B of host and device arrays per ray: 3 GB per beam at the limit
 MAX_POWER_MW = 10_000.0           # 10 W at the focus: far above any optical tweezers
 MAX_SEED = 2**31 - 2              # the second beam of a [trap] takes seed + 1
 
@@ -179,7 +179,7 @@ class TrapSpec:
 
 @dataclass(frozen=True)
 class BeamSpec:
-    """One focused Gaussian beam (README, "What it computes")."""
+    """One focused Gaussian beam (docs/physics.md §3)."""
 
     focus_um: Vec3 = _spec((0.0, 0.0, 0.0), "position of the focus")
     direction: Vec3 = _spec((0.0, 0.0, 1.0), "propagation direction (normalized)", **NONZERO)

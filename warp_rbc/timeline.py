@@ -1,4 +1,4 @@
-"""Beam schedules: ``[[trap.timeline]]`` points (DESIGN.md) turned into the trap's separation,
+"""Beam schedules: ``[[trap.timeline]]`` points (docs/scenes.md) turned into the trap's separation,
 power and centre (the midpoint of the foci) at any time. A point's ``interpolation`` says how its
 values are reached from the previous point: ``"step"`` (at its time) or ``"linear"`` (a ramp over
 the interval); unset quantities hold their previous value, and everything holds after the last
