@@ -150,23 +150,28 @@ def flat(n, m):
 
 
 def field_components(theta, phi, n_max: int, coef_n: np.ndarray, coef_m: np.ndarray,
-                     radial_r: np.ndarray, radial_t: np.ndarray, radial_m: np.ndarray):
+                     radial_r: np.ndarray, radial_t: np.ndarray, radial_m: np.ndarray, passes=None,
+                     n_phi: int | None = None):
     """E_r, E_θ, E_φ (complex, per point) of Σ a_nm N_nm + b_nm M_nm on a sphere, given the
     flat coefficients a = ``coef_n``, b = ``coef_m`` (index :func:`flat`, last axis) and per-degree
     radial factors of n = 0..n_max: N's radial part (``radial_r``: z_n/(kr)), N's tangential part
     (``radial_t``: [kr z_n]'/(kr)), M's (``radial_m``: z_n). ``coef_*`` may carry leading axes
-    (several fields at once); the components then carry them too, points last."""
+    (several fields at once); the components then carry them too, points last. ``passes``:
+    :func:`angular_functions` of ``theta`` when already at hand.
+
+    With ``n_phi`` the points are the grid θ_i × φ_l = 2πl/n_phi (``phi`` unused; flat index
+    i·n_phi + l, n_phi > 2 n_max): the sum over m is then an inverse FFT per θ node."""
     theta = np.asarray(theta, dtype=np.float64)
-    phi = np.asarray(phi, dtype=np.float64)
     nn = np.arange(n_max + 1)
     norm = np.zeros(n_max + 1)
     norm[1:] = 1.0 / np.sqrt(nn[1:] * (nn[1:] + 1))
     lead = coef_n.shape[:-1]
-    shape = lead + (theta.shape[0],)
-    er = np.zeros(shape, complex)
-    et = np.zeros(shape, complex)
-    ep = np.zeros(shape, complex)
-    passes = angular_functions(theta, n_max)
+    if n_phi is None:
+        phi = np.asarray(phi, dtype=np.float64)
+        out = [np.zeros(lead + (theta.shape[0],), complex) for _ in range(3)]
+    else:
+        out = [np.zeros(lead + (theta.shape[0], n_phi), complex) for _ in range(3)]
+    passes = passes if passes is not None else angular_functions(theta, n_max)
 
     def mat(c, f):  # complex (…, K) @ real (K, P) without casting f
         return c.real @ f + 1j * (c.imag @ f)
@@ -185,11 +190,17 @@ def field_components(theta, phi, n_max: int, coef_n: np.ndarray, coef_m: np.ndar
             fr = 1j * np.sqrt(k * (k + 1)) * radial_r[k] * a * s_p
             ft = norm[k] * radial_t[k] * a
             fm = norm[k] * radial_m[k] * b
-            phase = np.exp(1j * m * phi)
-            er += mat(fr, pk) * phase
-            et += (mat(-fm * s_u, uk) + mat(1j * ft * s_p, tk)) * phase
-            ep += (mat(-1j * fm * s_p, tk) + mat(-ft * s_u, uk)) * phase
-    return er, et, ep
+            terms = (mat(fr, pk), mat(-fm * s_u, uk) + mat(1j * ft * s_p, tk), mat(-1j * fm * s_p, tk) + mat(-ft * s_u, uk))
+            if n_phi is None:
+                phase = np.exp(1j * m * phi)
+                for o, term in zip(out, terms):
+                    o += term * phase
+            else:
+                for o, term in zip(out, terms):
+                    o[..., m % n_phi] = term
+    if n_phi is not None:
+        out = [np.fft.ifft(o, axis=-1).reshape(lead + (-1,)) * n_phi for o in out]
+    return tuple(out)
 
 
 def regular_radials(n_max: int, x: float):

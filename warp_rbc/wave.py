@@ -86,15 +86,17 @@ def power_per_solid_angle(theta: np.ndarray, NA: float, n_medium: float, fill_fa
 
 
 def default_quadrature(n_max: int, k_per_um: float, focus_offset_um) -> tuple[int, int]:
-    """Nodes (θ, φ) of the angular-spectrum integral: the integrand of order m carries e^{−imφ}
-    times the focus phase e^{−ik·r_f}, whose azimuthal band reaches k ρ_f (ρ_f: the focus's
-    distance from the beam axis through the centre); Gauss–Legendre in θ needs about one node per
-    degree plus the axial phase k|z_f|. Rule: N_φ = 2(n_max + ⌈kρ_f⌉) + 24, N_θ = n_max + ⌈k|r_f|⌉ + 24
-    (doubling both changes the coefficients by < 1e-10; tests/test_wave.py)."""
+    """Nodes (θ, φ) of the angular-spectrum integral. The order-m coefficient picks the e^{imφ}
+    harmonic of the integrand, whose azimuthal band is that of the focus phase e^{−ik·r_f},
+    about kρ_f (ρ_f: the focus's distance from the beam axis through the centre): the FFT of N_φ
+    points aliases nothing once N_φ > n_max + kρ_f + margin. In θ the integrand has about
+    (n_max + k|r_f|)/2 oscillations over the cone. Rule: N_φ = n_max + ⌈kρ_f⌉ + 26,
+    N_θ = ⌈(n_max + k|r_f|)/2⌉ + 16 (doubling both changes the coefficients by < 1e-10, halving
+    either by > 1e-6; tests/test_wave.py)."""
     r = np.asarray(focus_offset_um, dtype=np.float64)
     rho = float(np.hypot(r[0], r[1]))
-    n_phi = 2 * (n_max + int(np.ceil(k_per_um * rho))) + 24
-    n_theta = n_max + int(np.ceil(k_per_um * np.linalg.norm(r))) + 24
+    n_phi = n_max + int(np.ceil(k_per_um * rho)) + 26
+    n_theta = int(np.ceil((n_max + k_per_um * np.linalg.norm(r)) / 2)) + 16
     return n_theta, n_phi
 
 
@@ -191,10 +193,11 @@ class SphereWave:
         self._a0, self._b0 = a0, b0
 
     # fields -----------------------------------------------------------------------------
-    def surface_field(self, a, b, theta, phi, incident_only: bool = False):
-        """(E_r, E_θ, E_φ) (V/m) just outside r = a: incident + scattered (or incident only)."""
+    def surface_field(self, a, b, theta, phi, incident_only: bool = False, grid=None):
+        """(E_r, E_θ, E_φ) (V/m) just outside r = a: incident + scattered (or incident only).
+        ``grid``: the points are :meth:`sphere_grid`'s (summed by FFT in φ)."""
         radials = mie.regular_radials(self.n_max, self.x) if incident_only else self._surface_radials
-        return mie.field_components(theta, phi, self.n_max, a, b, *radials)
+        return _components(theta, phi, self.n_max, a, b, radials, grid)
 
     def internal_field(self, a, b, theta, phi):
         """(E_r, E_θ, E_φ) (V/m) just inside r = a, from the internal coefficients."""
@@ -203,26 +206,32 @@ class SphereWave:
         radials = mie.regular_radials(self.n_max, self.m * self.x)
         return mie.field_components(theta, phi, self.n_max, a * d[n - 1], b * c[n - 1], *radials)
 
-    def traction_Pa(self, a, b, theta, phi) -> np.ndarray:
+    def traction_Pa(self, a, b, theta, phi, grid=None) -> np.ndarray:
         """Outward normal stress σ (Pa) on the surface at (θ, φ) (module docstring)."""
-        er, et, ep = self.surface_field(a, b, theta, phi)
+        er, et, ep = self.surface_field(a, b, theta, phi, grid=grid)
         ratio = (self.n_medium / self.n_cell) ** 2
         return 0.25 * EPS0_F_PER_M * (self.n_cell**2 - self.n_medium**2) * (
             abs(et) ** 2 + abs(ep) ** 2 + ratio * abs(er) ** 2)
 
     # quadratures ------------------------------------------------------------------------
     def sphere_grid(self, extra: int = 4):
-        """Gauss–Legendre (cos θ) × uniform φ nodes, weights (sr), exact for band-limited
-        products of two fields of order n_max times r̂ (N_θ = n_max + extra, N_φ = 2N_θ)."""
+        """Gauss–Legendre (cos θ) × uniform φ nodes, weights (sr) and their angular functions,
+        exact for band-limited products of two fields of order n_max times r̂ (N_θ = n_max + extra,
+        N_φ = 2N_θ; the product's Cartesian degree is at most 2 n_max + 5 ≤ 2N_θ − 1)."""
+        cached = getattr(self, "_grid", None)
+        if cached is not None and cached[0] == extra:
+            return cached[1]
         n_theta = self.n_max + extra
         xg, wg = np.polynomial.legendre.leggauss(n_theta)
         n_phi = 2 * n_theta
         th = np.repeat(np.arccos(xg), n_phi)
         ph = np.tile(2 * np.pi * np.arange(n_phi) / n_phi, n_theta)
         w = np.repeat(wg, n_phi) * (2 * np.pi / n_phi)
-        return th, ph, w
+        grid = (th, ph, w, _Grid(np.arccos(xg), n_phi, mie.angular_functions(np.arccos(xg), self.n_max)))
+        self._grid = (extra, grid)
+        return grid
 
-    def far_fields(self, a, b, theta, phi):
+    def far_fields(self, a, b, theta, phi, grid=None):
         """Incoming and outgoing far-field amplitudes F_in, F_out (V/m, (…, 3) Cartesian)."""
         n = np.arange(self.n_max + 1)
         zero = np.zeros(self.n_max + 1)
@@ -232,33 +241,48 @@ class SphereWave:
         def cart(c):
             return c[1][..., None] * th_hat + c[2][..., None] * ph_hat
 
-        f_in = cart(mie.field_components(theta, phi, self.n_max, a / 2, b / 2, zero, 1j**n, 1j * 1j**n))
+        f_in = cart(_components(theta, phi, self.n_max, a / 2, b / 2, (zero, 1j**n, 1j * 1j**n), grid))
         a_out = a * (0.5 - self.an[nn - 1])
         b_out = b * (0.5 - self.bn[nn - 1])
-        f_out = cart(mie.field_components(theta, phi, self.n_max, a_out, b_out, zero, (-1j) ** n, -1j * (-1j) ** n))
+        f_out = cart(_components(theta, phi, self.n_max, a_out, b_out, (zero, (-1j) ** n, -1j * (-1j) ** n), grid))
         return f_in, f_out, r_hat
 
     def far_field_force_pN(self, a, b) -> np.ndarray:
         """Net force (pN, frame of the coefficients) from the momentum flux through a far sphere."""
-        th, ph, w = self.sphere_grid()
-        f_in, f_out, r_hat = self.far_fields(a, b, th, ph)
+        th, ph, w, grid = self.sphere_grid()
+        f_in, f_out, r_hat = self.far_fields(a, b, th, ph, grid)
         k_m = self.k_per_um * 1e6
         dens = (np.sum(abs(f_in) ** 2, axis=-1) + np.sum(abs(f_out) ** 2, axis=-1)) * w
         return -EPS0_F_PER_M * self.n_medium**2 / (2 * k_m**2) * (dens @ r_hat) * 1e12
 
     def powers_mW(self, a, b) -> tuple[float, float]:
         """Power carried in and out through a far sphere (mW): equal for a lossless sphere."""
-        th, ph, w = self.sphere_grid()
-        f_in, f_out, _ = self.far_fields(a, b, th, ph)
+        th, ph, w, grid = self.sphere_grid()
+        f_in, f_out, _ = self.far_fields(a, b, th, ph, grid)
         scale = 0.5 * C_M_PER_S * EPS0_F_PER_M * self.n_medium / (self.k_per_um * 1e6) ** 2 * 1e3
         return (float(scale * w @ np.sum(abs(f_in) ** 2, axis=-1)), float(scale * w @ np.sum(abs(f_out) ** 2, axis=-1)))
 
     def surface_force_pN(self, a, b) -> np.ndarray:
         """Net force (pN) as the surface integral ∮ σ r̂ a² dΩ of the traction."""
-        th, ph, w = self.sphere_grid()
-        sigma = self.traction_Pa(a, b, th, ph)
+        th, ph, w, grid = self.sphere_grid()
+        sigma = self.traction_Pa(a, b, th, ph, grid=grid)
         r_hat, _, _ = mie.spherical_basis(th, ph)
         return (sigma * w) @ r_hat * self.radius_um**2  # Pa·µm² = pN
+
+
+@dataclass(frozen=True)
+class _Grid:
+    """A Gauss–Legendre × uniform-φ grid: its θ nodes, φ count and angular functions."""
+
+    theta: np.ndarray
+    n_phi: int
+    passes: list
+
+
+def _components(theta, phi, n_max, a, b, radials, grid: _Grid | None):
+    if grid is None:
+        return mie.field_components(theta, phi, n_max, a, b, *radials)
+    return mie.field_components(grid.theta, None, n_max, a, b, *radials, passes=grid.passes, n_phi=grid.n_phi)
 
 
 # --------------------------------------------------------------------------------- the scene
