@@ -9,7 +9,7 @@ from dataclasses import fields
 from pathlib import Path
 
 from warp_rbc import scene as S
-from warp_rbc.scenedoc import render, schema_keys
+from warp_rbc.scenedoc import nested_tables, render, schema_keys
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "scenes.md"
@@ -37,7 +37,8 @@ def test_docs_file_is_the_rendered_schema():
 def test_every_schema_key_is_documented_in_its_table():
     secs = sections(DOC.read_text(encoding="utf-8"))
     tables = {**{f"[{n}]": c for n, c in S.TABLES.items()}, **{f"[[{n}]]": c for n, c in S.ARRAYS.items()},
-              "[[trap.timeline]]": S.TimelinePoint}
+              **dict(nested_tables())}
+    assert tables["[[trap.timeline]]"] is S.TimelinePoint
     documented = ["title"] if [r for r in secs["Top level"] if r[0] == "`title`"] else []
     for heading, cls in tables.items():
         rows = {r[0].strip("`"): r for r in secs[heading]}
@@ -57,12 +58,13 @@ def test_every_schema_key_is_documented_in_its_table():
 
 
 def test_units_follow_the_key_names():
-    units = {f.name: S.unit_of(f.name, f.metadata) for cls in (*S.TABLES.values(), *S.ARRAYS.values(),
-                                                                S.TimelinePoint) for f in fields(cls)}
+    classes = (*S.TABLES.values(), *S.ARRAYS.values(), *(c for _, c in nested_tables()))
+    units = {f.name: S.unit_of(f.name, f.metadata) for cls in classes for f in fields(cls)}
+    explicit = {f.name for cls in classes for f in fields(cls) if f.metadata.get("unit")}
     assert units["radius_um"] == "µm" and units["power_mW"] == "mW" and units["Eh_uN_per_m"] == "µN/m"
     assert units["viscosity_pN_s_per_um"] == "pN·s/µm" and units["viscosity_mPa_s"] == "mPa·s"
     assert units["bending_modulus_pN_um"] == "pN·µm" and units["t_s"] == "s" and units["amplitude_Pa"] == "Pa"
     # a key without a unit suffix is dimensionless (or a count, a name, a switch)
     for name, unit in units.items():
-        if not re.search(r"_(um|nm|mW|Pa|pN|s|uN_per_m|pN_um|mPa_s|pN_s_per_um)$", name):
+        if name not in explicit and not re.search(r"_(um|nm|mW|Pa|pN|s|uN_per_m|pN_um|mPa_s|pN_s_per_um)$", name):
             assert unit == "—", name

@@ -175,8 +175,16 @@ def cmd_sweep(args) -> int:
     modes = [m.strip() for m in args.modes.split(",")] if args.modes else [scene.solver.mode]
     out = check_out_dir(_out_dir(args, path))
     tasks = plan(path, args.param, values, modes, out, overrides, device=args.device)
-    for task in tasks:  # every run's scene as a run needs it, before any run starts
+    root = out.resolve()
+    for task in tasks:  # every run's scene as a run needs it, and its folder inside --out, before any run
         load_scene(path, task.overrides, check_run=True)
+        if not Path(task.out_dir).resolve().is_relative_to(root):
+            raise SceneError("--values", str(task.overrides[args.param]), f"the run's folder {task.out_dir} "
+                             f"would lie outside --out {out}", "values that name no folder outside it")
+    for v in values:  # sweep.csv and the plot take the values as numbers
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise SceneError("--values", str(v), f"not a number ({args.param} is plotted against the result)",
+                             "comma-separated numbers")
     from .executors import make_runner
 
     with make_runner(args.executor) as runner:

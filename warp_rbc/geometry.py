@@ -43,6 +43,12 @@ def load_mesh_file(path: str | Path, source: str | None = None, key: str = "cell
     where = source or str(path)
     if path.suffix.lower() not in (".obj", ".stl", ".ply"):
         raise MeshError(where, key, f"unsupported mesh format {path.suffix!r} ({path})", ".obj, .stl, .ply")
+    if not path.exists():
+        raise MeshError(where, key, f"cannot read mesh file {path}: file not found")
+    if not path.is_file():
+        raise MeshError(where, key, f"cannot read mesh file {path}: not a file", "a path to .obj, .stl or .ply")
+    if path.suffix.lower() == ".stl":
+        _check_stl(path, where, key)
     try:
         mesh = trimesh.load(str(path), force="mesh", process=True)
     except Exception as exc:  # trimesh raises many types for unreadable files
@@ -52,6 +58,24 @@ def load_mesh_file(path: str | Path, source: str | None = None, key: str = "cell
     surface = Surface(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32))
     check_closed(surface, where, key, str(path))
     return surface
+
+
+def _check_stl(path: Path, source: str, key: str) -> None:
+    """An STL file is binary (80-byte header, uint32 count n, then exactly 50 bytes per triangle)
+    or ASCII text beginning with ``solid``; anything else is refused before trimesh guesses."""
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        head = f.read(84)
+    if len(head) == 84 and size == 84 + 50 * int.from_bytes(head[80:84], "little"):
+        return
+    try:
+        text = path.read_bytes().decode("ascii")
+    except UnicodeDecodeError:
+        raise MeshError(source, key, f"cannot read mesh file {path}: not an STL file (binary data of {size} bytes "
+                        "that is not 84 + 50 per triangle)", "a binary or ASCII STL file") from None
+    if not text.lstrip().lower().startswith("solid"):
+        raise MeshError(source, key, f"cannot read mesh file {path}: not an STL file (text that does not begin "
+                        "with 'solid')", "a binary or ASCII STL file")
 
 
 def check_closed(surface: Surface, source: str, key: str, name: str = "mesh") -> None:

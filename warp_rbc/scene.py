@@ -153,6 +153,17 @@ class TimelinePoint:
 
 
 @dataclass(frozen=True)
+class LoadTimelinePoint:
+    """One point of a load schedule; an unset scale holds its previous value."""
+
+    t_s: float = _spec(0.0, "time of the point (strictly after the previous point)", **NONNEG)
+    scale: float | None = _spec(None, "multiplier of the load's amplitude or force reached at t_s (0: released; "
+                                "unset: held)", unit="1")
+    interpolation: str = _spec("step", "how the scale is reached from the previous point: at t_s, or a "
+                               "linear ramp", choices=("step", "linear"))
+
+
+@dataclass(frozen=True)
 class TrapSpec:
     """The paper's dual trap: two beams along +z with foci at center ± (separation/2, 0, 0)."""
 
@@ -247,6 +258,8 @@ class LoadSpec:
                            "spread by the vertices' lumped mass")
     radius_um: float = _spec(0.5, "point load: the vertices within this distance of position_um share it "
                              "(at least one must be)", **POS)
+    timeline: tuple[LoadTimelinePoint, ...] = _spec((), "load schedule: [[loads.timeline]] points scaling this "
+                                                     "load in time (physical time)")
 
 
 @dataclass(frozen=True)
@@ -270,7 +283,8 @@ TABLES: dict[str, type] = {
     "output": OutputSpec,
 }
 ARRAYS: dict[str, type] = {"beams": BeamSpec, "loads": LoadSpec}
-NESTED_ARRAYS: dict[type, dict[str, type]] = {TrapSpec: {"timeline": TimelinePoint}}
+NESTED_ARRAYS: dict[type, dict[str, type]] = {TrapSpec: {"timeline": TimelinePoint},
+                                              LoadSpec: {"timeline": LoadTimelinePoint}}
 
 #: overrides for the runs of a fit or a study, whose per-run USD and figures nobody reads
 QUIET_OUTPUT = {"output.usd": False, "output.plots": False}
@@ -426,7 +440,8 @@ def scene_from_dict(raw: dict[str, Any], source: str = "<scene>", overrides: dic
         if check_run:
             check_scene(scene, base_dir, surface=surface)
     except SceneError as exc:
-        dotted = next((d for k, d in overridden.items() if exc.key == k or exc.key.startswith(k + ".")), None)
+        dotted = next((d for k, d in overridden.items()
+                       if exc.key == k or exc.key.startswith(k + ".") or k.startswith(exc.key + ".")), None)
         if dotted is None or exc.source != source:
             raise
         raise type(exc)(f"{source} (--set {dotted})", exc.key, exc.problem, exc.allowed) from None
@@ -499,6 +514,8 @@ def check_consistent(scene: Scene, base_dir: Path | str | None = None):
             raise SceneError(source, key, f"NA {b.NA} >= medium refractive index {n}", f"NA < {n}")
     if trap is not None:
         check_timeline_order(trap, source)
+    for i, load in enumerate(scene.loads):
+        check_timeline_order(load, source, f"loads[{i}].timeline")
     if scene.volume.mode == "penalty" and scene.volume.bulk_modulus_Pa <= 0:
         raise SceneError(source, "volume.bulk_modulus_Pa", "penalty mode needs a bulk modulus", "a number > 0")
     if cell.shape == "mesh":
@@ -534,12 +551,13 @@ def check_scene(scene: Scene, base_dir: Path | str | None = None, surface=None) 
     _check_drag(scene)
 
 
-def check_timeline_order(trap: TrapSpec, source: str = "<scene>") -> None:
-    """The points of a beam schedule in strictly increasing time (the first may be at 0)."""
-    for i in range(1, len(trap.timeline)):
-        before, t = trap.timeline[i - 1].t_s, trap.timeline[i].t_s
+def check_timeline_order(owner, source: str = "<scene>", key: str = "trap.timeline") -> None:
+    """The points of a schedule (``owner.timeline``: a trap's or a load's) in strictly increasing
+    time (the first may be at 0)."""
+    for i in range(1, len(owner.timeline)):
+        before, t = owner.timeline[i - 1].t_s, owner.timeline[i].t_s
         if t <= before:
-            raise SceneError(source, f"trap.timeline[{i}].t_s", f"{t} s is not after the previous point "
+            raise SceneError(source, f"{key}[{i}].t_s", f"{t} s is not after the previous point "
                              f"({before} s)", "times in increasing order")
 
 
@@ -594,6 +612,12 @@ def _check_time_resolved(scene: Scene) -> None:
         if scene.medium.viscosity_mPa_s <= 0:
             raise SceneError(src, "medium.viscosity_mPa_s", "a floating cell needs the medium's Stokes drag",
                              "a viscosity > 0")
+    for i, load in enumerate(scene.loads):
+        if load.timeline and (sv.integrator not in PHYSICAL_INTEGRATORS
+                              or scene.coupling_mode not in ("dynamic", "equilibrium")):
+            raise SceneError(src, f"loads[{i}].timeline", f"a load schedule runs in physical time (solver mode "
+                             f"{scene.coupling_mode!r}, integrator {sv.integrator!r})",
+                             'integrator = "damped" | "overdamped", with solver.mode = "dynamic" or no beams')
     if scene.trap is not None and scene.trap.timeline and not _physical(scene):
         raise SceneError(src, "trap.timeline", f"a beam schedule runs in physical time (solver mode {sv.mode!r}, "
                          f"integrator {sv.integrator!r})",
@@ -699,8 +723,12 @@ def _apply_override(raw: dict, dotted: str, value, source: str):
     node: Any = raw
     for i, part in enumerate(parts[:-1]):
         if isinstance(node, list):
+            name = ".".join(parts[:i])
+            if not node:
+                raise SceneError(source, dotted, f"the scene has no [[{name}]] entries",
+                                 f"an index into the [[{name}]] tables of the file")
             if not part.isdigit() or int(part) >= len(node):
-                raise SceneError(source, dotted, f"no entry {part!r}", f"0..{len(node) - 1}")
+                raise SceneError(source, dotted, f"no entry {part!r} (the scene has {len(node)})", f"0..{len(node) - 1}")
             node = node[int(part)]
         else:
             nxt = parts[i + 1]

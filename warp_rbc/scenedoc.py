@@ -42,6 +42,8 @@ CROSS_CHECKS = """\
   (`solver.mode = "dynamic"` with `integrator = "damped" | "overdamped"`), or with
   `medium.viscosity_mPa_s = 0`.
 - `[[trap.timeline]]` outside physical time (as above).
+- `[[loads.timeline]]` outside physical time (`integrator = "damped" | "overdamped"`, with
+  `solver.mode = "dynamic"` or no beams).
 - `solver.mode = "analytic"` with `cell.shape = "mesh"` (membrane theory of a sphere).
 - a `point` load whose `radius_um` reaches no vertex of the rest shape.
 - `integrator = "damped" | "overdamped"` without membrane viscosity and with both
@@ -128,8 +130,16 @@ def schema_keys() -> list[str]:
         out += [f"{name}.{f.name}" for f in fields(cls)]
     for name, cls in S.ARRAYS.items():
         out += [f"{name}.{f.name}" for f in fields(cls)]
-    out += [f"trap.timeline.{f.name}" for f in fields(S.TimelinePoint)]
+    for heading, cls in nested_tables():
+        out += [f"{heading.strip('[]')}.{f.name}" for f in fields(cls)]
     return out
+
+
+def nested_tables() -> list[tuple[str, type]]:
+    """The arrays of tables inside a table or array entry: (``[[trap.timeline]]``, its class), …"""
+    owners = {cls: name for name, cls in {**S.TABLES, **S.ARRAYS}.items()}
+    return [(f"[[{owners[owner]}.{key}]]", cls) for owner, nested in S.NESTED_ARRAYS.items()
+            for key, cls in nested.items()]
 
 
 def render() -> str:
@@ -142,16 +152,29 @@ def render() -> str:
         "optics": "How the rays are followed through the cell.",
         "solver": "How light and membrane are coupled and the membrane is relaxed or stepped in time.",
     }
+    intros.update({
+        "beams": "Any number of focused Gaussian beams (instead of `[trap]`).",
+        "loads": "Prescribed loads on the membrane: outward normal tractions (Pa) on the faces, or a force (pN) "
+                 "on its vertices.",
+        "trap.timeline": "Beam schedule: each point sets the separation, power and/or centre at its time, as a "
+                         "step or a linear ramp from the previous point; unset values are held, and everything "
+                         "holds after the last point. Needs physical time.",
+    })
+    nested = nested_tables()
+
+    def with_nested(name, heading, cls):
+        out = _table(heading, cls, intros.get(name, ""))
+        for sub_heading, sub_cls in nested:
+            if sub_heading.startswith(f"[[{name}."):
+                sub = sub_heading.strip("[]")
+                out += _table(sub_heading, sub_cls, intros.get(sub, sub_cls.__doc__.split("\n")[0]
+                                                                 if sub_cls.__doc__ else ""))
+        return out
+
     for name, cls in S.TABLES.items():
-        lines += _table(f"[{name}]", cls, intros.get(name, ""))
-        if name == "trap":
-            lines += _table("[[trap.timeline]]", S.TimelinePoint,
-                            "Beam schedule: each point sets the separation, power and/or centre at its time, as a "
-                            "step or a linear ramp from the previous point; unset values are held, and everything "
-                            "holds after the last point. Needs physical time.")
-    lines += _table("[[beams]]", S.BeamSpec, "Any number of focused Gaussian beams (instead of `[trap]`).")
-    lines += _table("[[loads]]", S.LoadSpec, "Prescribed loads on the membrane: outward normal tractions (Pa) on "
-                    "the faces, or a point force (pN) shared by the vertices near a point of the rest shape.")
+        lines += with_nested(name, f"[{name}]", cls)
+    for name, cls in S.ARRAYS.items():
+        lines += with_nested(name, f"[[{name}]]", cls)
     lines += _presets()
     lines += [CROSS_CHECKS]
     return "\n".join(lines).rstrip("\n") + "\n"
