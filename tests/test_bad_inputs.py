@@ -106,6 +106,9 @@ CASES = [
     # options
     ("device", "run", None, ["--device", "gpu"], "--device:gpu: unknown device name"),
     ("max-nfev-0", "fit", None, ["--data", "{dir}/data.csv", "--max-nfev", "0"], "--max-nfev:0"),
+    ("fit-mode-schedule", "fit", GOOD + "[[trap.timeline]]\nt_s = 1.0\n",
+     sets("solver.mode=dynamic", "solver.integrator=overdamped") + ["--mode", "iterative"],
+     "trap.timeline: a beam schedule runs in physical time (solver mode 'iterative'"),
     ("fit-data-missing", "fit", None, ["--data", "{dir}/nodata.csv"], "nodata.csv"),
     ("fit-param", "fit", None, ["--data", "{dir}/data.csv", "--params", "cell.nokey"], "cell.nokey"),
     ("sweep-path", "sweep", None, ["--param", "title", "--values", "../../../../../x"],

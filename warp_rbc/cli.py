@@ -215,6 +215,8 @@ def cmd_fit(args) -> int:
     """Weighted least squares of scene parameters to a measured major-axis curve: fit.json, fit.png;
     several data files (cells) one after another, each into its own folder, and fits.csv."""
     path, overrides, _ = _scene_of(args)
+    if args.mode:  # the forward runs' mode, as a run needs it
+        load_scene(path, {**overrides, "solver.mode": args.mode}, check_run=True)
     if args.max_nfev is not None and args.max_nfev < 1:
         raise SceneError("--max-nfev", str(args.max_nfev), "no evaluations allowed", "an integer >= 1")
     from .executors import make_runner
