@@ -238,3 +238,23 @@ def test_geometry_imports_no_scene_code():
     tree = ast.parse((ROOT / "warp_rbc" / "geometry.py").read_text())
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
     assert "scene" not in imported and not any(m and m.endswith("scene") for m in imported)
+
+
+def test_forces_command_follows_optics_model(tmp_path):
+    # a sphere of x = 2π n₁ρ/λ ≈ 29: the ray and the Lorenz–Mie axial force of the dual trap agree to
+    # a few per cent (ray optics is the large-sphere limit of the wave stress)
+    import json
+
+    from warp_rbc.cli import main
+
+    scene = ROOT / "scenes" / "paper_fig3.toml"
+    common = ["--set", "solver.mode=static", "--set", "cell.mesh_level=2", "--set", "output.plots=false", "--quiet"]
+    fz = {}
+    for model in ("ray", "wave"):
+        out = tmp_path / model
+        assert main(["forces", str(scene), "--set", f"optics.model={model}", "--out", str(out), *common]) == 0
+        s = json.loads((out / "summary.json").read_text())
+        assert s["scene"]["optics"]["model"] == model
+        fz[model] = s["net_optical_force_pN"][2]
+    assert (s["rays_traced"], s["interface_events"]) == (0, 0)  # no rays in the wave stress
+    assert fz["wave"] == pytest.approx(fz["ray"], rel=0.05)

@@ -103,8 +103,14 @@ def cmd_forces(args) -> int:
 
     surface = surface_of_cell(scene.cell, path.parent, str(path))
     start = time.perf_counter()
-    tracer = OpticalTracer(surface.vertices_um, surface.faces, scene.beams, scene.medium.refractive_index,
-                           scene.cell.refractive_index, scene.optics, device=args.device)
+    optics_args = (surface.vertices_um, surface.faces, scene.beams, scene.medium.refractive_index,
+                   scene.cell.refractive_index, scene.optics)
+    if scene.optics.model == "wave":  # the Lorenz–Mie stress of the sphere, lumped onto the mesh like a trace
+        from .wave import WaveOptics
+
+        tracer = WaveOptics(*optics_args, source=str(path))
+    else:
+        tracer = OpticalTracer(*optics_args, device=args.device)
     result = tracer.trace()
     wall = time.perf_counter() - start
     atomic_write_npz(out / "forces.npz", vertices_um=surface.vertices_um, faces=surface.faces,
@@ -132,7 +138,9 @@ def cmd_forces(args) -> int:
                         title=scene.title, beams=scene.beams)
     if not args.quiet:
         f = result.net_force_pN
-        print(f"{scene.title}: {result.rays_traced} rays, {result.interface_events} events, "
+        how = ("Lorenz–Mie stress" if scene.optics.model == "wave" else
+               f"{result.rays_traced} rays, {result.interface_events} events")
+        print(f"{scene.title}: {how}, "
               f"net force ({f[0]:.4g}, {f[1]:.4g}, {f[2]:.4g}) pN, peak traction {summary['peak_traction_Pa']:.4g} Pa, "
               f"untraced {result.untraced_power_fraction:.2e}; wrote {out}/")
     return 0
