@@ -22,7 +22,8 @@ from warp_rbc.geometry import icosphere
 from warp_rbc.integrate import estimate_stiffness, make_solver
 from warp_rbc.model import Model, State
 from warp_rbc.scene import ConstraintsSpec, MembraneSpec, VolumeSpec
-from warp_rbc.simulation import Simulation, Stepper
+from warp_rbc.coupling import Stepper
+from warp_rbc.simulation import Simulation
 from warp_rbc.volume import VolumeConstraint
 
 HERE = Path(__file__).resolve().parent
@@ -32,12 +33,12 @@ class NumpyStep:
     """The same step in vectorized NumPy (float64): hookean forces, volume projection, FIRE."""
 
     def __init__(self, model: Model, dt: float, dt_max: float):
-        self.f0, self.f1, self.f2 = (model.faces_np[:, k] for k in range(3))
-        dm = model.face_dm_inv.numpy()
+        self.f0, self.f1, self.f2 = (model.faces[:, k] for k in range(3))
+        dm = model.arrays.face_dm_inv.numpy()
         self.d00, self.d01, self.d10, self.d11 = dm[:, 0, 0], dm[:, 0, 1], dm[:, 1, 0], dm[:, 1, 1]
-        self.a0 = model.face_area0_np
+        self.a0 = model.face_area0_um2
         self.mu, self.lam = model.lame_uN_per_m
-        self.inv_m = 1.0 / model.mass_np
+        self.inv_m = 1.0 / model.mass
         self.v0 = model.volume0_um3
         self.n = model.n_vertices
         self.dt, self.dt_max, self.alpha, self.npos, self.nstep = dt, dt_max, 0.25, 0, 0

@@ -32,12 +32,3 @@ def overload(kernel, **kinds):
 def triangle_area_gradient(p0: Any, p1: Any, p2: Any, n_unit: Any):
     """∂A/∂p0 of the triangle (p0, p1, p2) with unit normal ``n_unit``: ½ n × (p2 − p1)."""
     return wp.cross(n_unit, p2 - p1) * type(p0[0])(0.5)
-
-
-@wp.func
-def safe_normalize(v: Any, eps: Any):
-    """v/|v|, or the zero vector when |v| < eps (degenerate geometry)."""
-    n = wp.length(v)
-    if n < eps:
-        return v * type(eps)(0.0)
-    return v / n

@@ -42,7 +42,7 @@ def test_static_iterative_first_and_analytic_agree_at_low_power(D):
     d0 = analytic["initial_diameter_um"]
     a = 20 * extent_changes(analytic, d0)
     s = 20 * extent_changes(static, d0)
-    first = 20 * extent_changes(sim.iteration_extents[0], d0)
+    first = 20 * extent_changes(sim.coupling.iteration_extents[0], d0)
     scale = np.abs(a).max()
     print(f"D={D}: analytic {a.round(4)}, static {s.round(4)}, iterative-first {first.round(4)} µm (×20)")
     assert np.all(np.abs(s - a) < 0.03 * scale)
@@ -61,7 +61,7 @@ def test_iterative_converges_within_ten_retraces(iterative_normal, D):
     # The paper needed 4-5 recomputations of the stress; the loop must settle (major axis and z
     # extent of consecutive equilibria within 1e-4 relative) within 10 retraces, and then converge.
     sim, s = iterative_normal[D]
-    ext = sim.iteration_extents
+    ext = sim.coupling.iteration_extents
     print(f"D={D}: {s['iterations']} iterations, major axis {[round(e['major_axis_um'], 5) for e in ext]}")
     assert s["converged"]
     settled = [k + 1 for k in range(1, len(ext)) if all(

@@ -86,6 +86,13 @@ def run(sc, tmp_path, expect_ok=False):
     return outcome, sim
 
 
+def assert_stopped(outcome, causes):
+    """A typed stop at a health check, its message naming the step and one of ``causes``."""
+    assert isinstance(outcome, InstabilityError), outcome
+    assert outcome.step > 0 and f"step {outcome.step}" in str(outcome)
+    assert any(c in str(outcome) for c in causes), str(outcome)
+
+
 def test_summary_json_is_strict_json(tmp_path):
     # analytic mode has no residual: null, not NaN
     run(scene(mode="analytic"), tmp_path, expect_ok=True)
@@ -105,8 +112,11 @@ def test_stiffness_extremes_static(Eh, tmp_path):
     outcome, _ = run(scene(membrane={"Eh_uN_per_m": Eh}), tmp_path, expect_ok=Eh >= 1000)
     if Eh >= 1000:  # 60× stiffer than an RBC: a small, converged stretch along the beams' axis
         assert outcome["converged"] and 0 < outcome["deformation_percent"] < 0.5
-    else:  # softer than any cell: a large stretch, or a clear stop
-        assert isinstance(outcome, InstabilityError) or outcome["deformation_percent"] > 1
+    else:
+        # softer than any cell: the explicit step, sized on the rest shape, cannot follow the
+        # stiffening stretched membrane (README, "Known limits"); the run stops at the first health
+        # check with a typed error naming the step and what went wrong, and leaves readable files
+        assert_stopped(outcome, ("runaway elastic energy", "inverted triangles"))
 
 
 def test_stiffness_extremes_analytic_scale_as_1_over_Eh(tmp_path):
@@ -133,9 +143,10 @@ def test_power_2000_mW(tmp_path):
         _, sim = run(scene(mode="analytic", trap={"power_mW": p}, usd=False), tmp_path, expect_ok=True)
         fields.append((sim.vertices - sim.model.rest_vertices_um) / p)
     assert np.allclose(fields[0], fields[1], rtol=1e-5, atol=1e-6 * np.abs(fields[0]).max())
-    # ... and the nonlinear membrane either reaches an equilibrium or stops with a typed error
+    # ... while the nonlinear membrane outruns the explicit step sized on the rest shape (README,
+    # "Known limits"): a typed stop at the first health check
     outcome, _ = run(scene(trap={"power_mW": 2000.0}), tmp_path)
-    assert isinstance(outcome, InstabilityError) or outcome["deformation_percent"] > 5
+    assert_stopped(outcome, ("non-finite positions", "inverted triangles"))
 
 
 def test_negative_power_is_refused():
@@ -222,7 +233,9 @@ def test_grazing_and_total_internal_reflection_paths(tmp_path):
     assert sim.optics.last.interface_events > 0 and sim.optics.last.vertex_traction_Pa.max() <= 1e-12
     outcome, _ = run(scene(cell={"refractive_index": 1.2}, trap={"NA": 0.99 * N1, "separation_um": 1.9 * RHO}),
                      tmp_path)
-    assert isinstance(outcome, InstabilityError) or outcome["deformation_percent"] < 0
+    # pulled inward by 20× the paper's index contrast, the membrane buckles past the explicit
+    # step sized on the rest shape (README, "Known limits"): a typed stop
+    assert_stopped(outcome, ("inverted triangles",))
 
 
 # ---- resolution and shape
@@ -236,8 +249,9 @@ def test_mesh_levels_analytic(level, tmp_path):
 
 @pytest.mark.parametrize("level", [1, 2, 3])
 def test_mesh_levels_static(level, tmp_path):
-    outcome, _ = run(scene(level=level, solver={"max_steps": 5000}), tmp_path)
-    assert isinstance(outcome, InstabilityError) or outcome["deformation_percent"] > 0
+    outcome, _ = run(scene(level=level, solver={"max_steps": 5000}), tmp_path, expect_ok=True)
+    # the beams stretch the cell in the x–y plane at every resolution, to equilibrium
+    assert outcome["converged"] and outcome["deformation_percent"] > 0
 
 
 @pytest.mark.slow

@@ -20,7 +20,9 @@ from warp_rbc.geometry import icosphere
 from warp_rbc.integrate import estimate_stiffness, make_solver
 from warp_rbc.model import Model
 from warp_rbc.scene import MembraneSpec, scene_from_dict
-from warp_rbc.simulation import Simulation, Stepper, build_terms
+from warp_rbc.build import build_terms
+from warp_rbc.coupling import Stepper
+from warp_rbc.simulation import Simulation
 
 RHO_UM = 3.554
 
@@ -45,7 +47,7 @@ def test_power_iteration_matches_a_dense_eigensolve():
     terms = build_terms(m)
     est = estimate_stiffness(m, terms, iterations=200)
     k = dense_stiffness(m, terms)
-    s = 1 / np.sqrt(np.repeat(m.mass_np, 3))
+    s = 1 / np.sqrt(np.repeat(m.mass, 3))
     lam = np.linalg.eigvalsh(k * s[:, None] * s[None, :]).max()
     assert est.omega2_max == pytest.approx(lam, rel=1e-3)
 

@@ -5,7 +5,7 @@ import warnings
 
 import pytest
 
-from warp_rbc.model import counting_launches, launches_by_term
+from warp_rbc.launches import counting_launches, launches_by_term
 from warp_rbc.scene import scene_from_dict
 from warp_rbc.simulation import Simulation
 

@@ -155,4 +155,4 @@ def test_bending_rest_sphere_carries_no_force_and_curvature_is_one_over_radius()
     f = _forces(term, st)
     assert np.abs(f).max() < 1e-12
     h = term.rest_mean_curvature_per_um
-    assert abs(np.average(h, weights=model.vertex_area0_np) * RHO_UM - 1.0) < 2e-3
+    assert abs(np.average(h, weights=model.vertex_area0_um2) * RHO_UM - 1.0) < 2e-3

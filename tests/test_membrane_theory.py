@@ -20,7 +20,8 @@ from warp_rbc.integrate import estimate_stiffness, make_solver
 from warp_rbc.measures import legendre_amplitudes, smooth_extents_um
 from warp_rbc.model import Model, State
 from warp_rbc.scene import ConstraintsSpec, LoadSpec, MembraneSpec, VolumeSpec
-from warp_rbc.simulation import Stepper, build_constraint_list, build_terms
+from warp_rbc.build import build_constraint_list, build_terms
+from warp_rbc.coupling import Stepper
 
 RHO_UM, EH, NU, KAPPA = 3.554, 15.99, 0.5, 0.2
 
@@ -36,7 +37,7 @@ def solve(level, loads, model="hookean", kappa=0.0, volume="free", constraints="
     terms = build_terms(m)
     sp = Stepper(m, terms, build_constraint_list(m), make_solver(m, "fire", "auto", estimate_stiffness(m, terms)))
     st = State(m)
-    load_scale = max(abs(x.amplitude_Pa) for x in loads) * m.vertex_area0_np.max()
+    load_scale = max(abs(x.amplitude_Pa) for x in loads) * m.vertex_area0_um2.max()
     tol = accuracy * load_scale / (EH * m.mean_edge_um)
     info = sp.relax(st, max_steps, tol, 1e-10)
     assert info.converged, info

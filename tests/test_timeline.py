@@ -102,3 +102,55 @@ def test_window_below_a_fraction_skips_the_fast_start():
     assert fit_relaxation(t, y, below_fraction=0.02).tau_s[0] == pytest.approx(1.0, rel=0.02)
     with pytest.raises(ValueError):
         fit_relaxation(t[:3], y[:3])
+
+
+# ---- load schedules ([[loads.timeline]]) write the Control like the beams' schedule
+
+
+def _load_scene(points, integrator="overdamped", **solver):
+    return scene_from_dict({
+        "cell": {"mesh_level": 2, "viscosity_mPa_s": 0.0},
+        "membrane": {"model": "hookean", "Eh_uN_per_m": 18.0, "poisson_ratio": 0.5,
+                     "viscosity_pN_s_per_um": 0.6},
+        "medium": {"viscosity_mPa_s": 0.0},
+        "loads": [{"kind": "cos2", "amplitude_Pa": 0.05, "timeline": points}],
+        "solver": {"integrator": integrator, "max_steps": 20000, **solver},
+        "output": {"usd": False, "plots": False, "frame_every": 2},
+    }, check_run=True)
+
+
+def test_a_load_schedule_scales_the_control_as_its_points_say():
+    from warp_rbc.control import Control
+    from warp_rbc.timeline import Schedule
+
+    scene = _load_scene([{"t_s": 1.0, "scale": 0.5, "interpolation": "linear"}, {"t_s": 2.0, "scale": 0.0}])
+    schedule = Schedule.of_scene(scene)
+    control = Control.of_scene(scene)
+    expected = {0.0: 1.0, 0.5: 0.75, 1.0: 0.5, 1.5: 0.5, 2.0: 0.0, 3.0: 0.0}  # ramp, hold, step
+    for t, scale in expected.items():
+        schedule.apply(control, t)
+        assert control.load_scale == (pytest.approx(scale, abs=1e-15),), t
+    assert schedule.released_s() == 2.0 and schedule.end_s == 2.0 and schedule.next_knot_s(1.0) == 2.0
+
+
+def test_a_load_schedule_needs_physical_time():
+    with pytest.raises(SceneError) as err:
+        _load_scene([{"t_s": 0.1, "scale": 0.0}], integrator="fire")
+    assert err.value.key == "loads[0].timeline"
+
+
+def test_a_released_load_recovers_with_tau_eta_over_mu():
+    # Kelvin–Voigt with no fluid drag: after the load is released every mode of the linearized
+    # membrane relaxes with τ = η_m/μ = 0.6/6 = 0.1 s (docs/physics.md §9); no beams at all
+    from warp_rbc.simulation import Simulation
+
+    tau_s = 0.1
+    sim = Simulation(_load_scene([{"t_s": 6 * tau_s, "scale": 0.0}]))
+    result = sim.run(quiet=True)
+    s, h = result.summary, result.history
+    assert s["mode"] == "equilibrium" and s["converged"] and s["retardation_time_s"] == pytest.approx(tau_s)
+    on = h["time_s"] < 6 * tau_s
+    assert h["major_axis_um"][on].min() < s["initial_diameter_um"] - 1e-3  # cos² along z squeezes x–y
+    assert abs(s["major_axis_um"] / s["initial_diameter_um"] - 1) < 1e-3  # and it came back
+    assert s["relaxation"]["t0_s"] >= 6 * tau_s  # the fit starts at the release (or later, in its window)
+    assert s["relaxation"]["tau_s"][0] == pytest.approx(tau_s, rel=0.05)

@@ -20,7 +20,8 @@ from reference_stiffness import dense_stiffness
 from warp_rbc.geometry import icosphere
 from warp_rbc.model import Model
 from warp_rbc.scene import MembraneSpec, TimelinePoint, load_scene
-from warp_rbc.simulation import Simulation, build_terms
+from warp_rbc.build import build_terms
+from warp_rbc.simulation import Simulation
 from warp_rbc.usd_export import read_points
 from warp_rbc.viscous import _color, sparse_stiffness
 
@@ -54,7 +55,7 @@ def test_sparse_stiffness_matches_a_dense_finite_difference():
     dense = dense_stiffness(m, terms)
     assert np.abs(k - dense).max() < 1e-6 * np.abs(dense).max()
     # and the colouring did group vertices (distance ≥ 5 within a colour)
-    e = m.edges_np
+    e = m.edges
     a = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(m.n_vertices,) * 2)
     ring = ((a + a.T + sp.identity(m.n_vertices)) > 0).astype(float)
     far = ((ring @ ring @ ring @ ring) > 0).tocoo()

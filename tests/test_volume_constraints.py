@@ -18,7 +18,8 @@ from warp_rbc.integrate import estimate_stiffness, make_solver
 from warp_rbc.measures import legendre_amplitudes
 from warp_rbc.model import Model, State
 from warp_rbc.scene import ConstraintsSpec, LoadSpec, MembraneSpec, VolumeSpec
-from warp_rbc.simulation import Stepper, build_constraint_list, build_terms
+from warp_rbc.build import build_constraint_list, build_terms
+from warp_rbc.coupling import Stepper
 
 RHO_UM, EH, NU = 3.554, 15.99, 0.5
 
@@ -37,7 +38,7 @@ def _stepper(level=3, model="hookean", kappa=0.2, volume="conserved", constraint
 def _rel_volume(m, st):
     from warp_rbc.geometry import signed_volume_um3
 
-    return signed_volume_um3(st.vertices_um(), m.faces_np) / m.volume0_um3 - 1.0
+    return signed_volume_um3(st.vertices_um(), m.faces) / m.volume0_um3 - 1.0
 
 
 @pytest.mark.parametrize("integrator", ["fire", "damped"])
@@ -136,7 +137,7 @@ def test_poles_and_volume_reach_the_constrained_equilibrium(level):
     for t in sp.terms:
         t.apply(st)
     f, x = st.forces_pN(), st.vertices_um()
-    g = _volume_gradient_um2(x, m.faces_np)
+    g = _volume_gradient_um2(x, m.faces)
     columns = [g.ravel()]  # unknowns: the pressure, then two reactions across each pole's axis
     for i, axis in zip(m.pole_indices, m.pole_axes):
         for e in np.linalg.svd(np.asarray(axis, float)[None, :])[2][1:]:
@@ -159,7 +160,7 @@ def test_free_mode_removes_net_translation_and_rotation():
     for _ in range(300):
         sp.step(st)
     x = st.vertices_um()
-    w = m.mass_np[:, None]
+    w = m.mass[:, None]
     c0 = (w * m.rest_vertices_um).sum(0) / w.sum()
     assert np.linalg.norm((w * x).sum(0) / w.sum() - c0) < 1e-9
     # no net angular momentum, and the cell deformed

@@ -100,10 +100,7 @@ def relaxation_figure(t_s, y, fit: RelaxationFit, path: str | Path, ylabel: str 
                       title: str = "", events_s=()) -> Path:
     """The curve (points), the fitted exponential over its window, and vertical lines at the
     schedule's events (PNG, written atomically)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .figures import plt
 
     t, y = np.asarray(t_s, dtype=float), np.asarray(y, dtype=float)
     fig, ax = plt.subplots(figsize=(6.4, 4.0))

@@ -24,7 +24,7 @@ import math
 import platform
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -559,10 +559,7 @@ def _describe_overrides(over: dict) -> str:
 
 def plot_pareto(rows: list[dict], path: Path, title: str = "", targets=TARGETS_REL) -> None:
     """Log–log error of the major axis against wall time, one marker per knob, the Pareto front."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .figures import plt
 
     floor = 1e-7
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
@@ -589,8 +586,3 @@ def plot_pareto(rows: list[dict], path: Path, title: str = "", targets=TARGETS_R
     fig.tight_layout()
     atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=100))
     plt.close(fig)
-
-
-def replace_size(size: Size, **changes) -> Size:
-    """A variant of a study size (benchmarks and tests)."""
-    return replace(size, **changes)

@@ -3,7 +3,7 @@ curvature with per-vertex rest values,
 
     E = Σ_i 2κ (H_i − H0_i)² A_i,   H_i = (1/4A_i) Σ_{e∋i} ℓ_e θ_e,   A_i = Σ_{f∋i} A_f/3,
 
-the discrete form of (κ/2)∫(2H − 2H0)² dA of PHYSICS.md §5 (rest shape stress-free). On a sphere
+the discrete form of (κ/2)∫(2H − 2H0)² dA of docs/physics.md §5 (rest shape stress-free). On a sphere
 of radius ρ its degree-n stiffness converges to κ(n−1)²(n+2)²/ρ⁴ (tests/test_membrane_theory.py).
 κ in pN·µm. Built only when κ > 0.
 """
@@ -14,7 +14,9 @@ import numpy as np
 import warp as wp
 
 from .kernels import bending as K
-from .model import Model, State, Term, launch_cmd
+from .launches import launch, launch_cmd
+from .model import Model, State
+from .term import Term
 
 
 class BendingTerm(Term):
@@ -27,11 +29,9 @@ class BendingTerm(Term):
         n, dt, dev = model.n_vertices, model.scalar, model.device
         self._m = wp.zeros(n, dtype=dt, device=dev)
         self._a = wp.zeros(n, dtype=dt, device=dev)
-        self._cm = wp.zeros(n, dtype=dt, device=dev)
-        self._ca = wp.zeros(n, dtype=dt, device=dev)
         self._e = wp.zeros(n, dtype=dt, device=dev)
         self._theta = wp.zeros(model.n_edges, dtype=dt, device=dev)
-        self._accumulate(model.X)
+        self._accumulate(model.arrays.rest_vertices_um)
         m_int, area = self._m.numpy().astype(np.float64), self._a.numpy().astype(np.float64)
         self.rest_mean_curvature_per_um = m_int / area
         self._h0 = wp.array(self.rest_mean_curvature_per_um.astype(model.np_dtype), dtype=dt, device=dev)
@@ -40,9 +40,9 @@ class BendingTerm(Term):
         m = self.model
         self._m.zero_()
         self._a.zero_()
-        wp.launch(K.bending_vertex_area, m.n_faces, inputs=[x, m.faces, self._a], device=m.device)
-        wp.launch(K.bending_edge_curvature, m.n_edges, inputs=[x, m.edges, m.opposite, self._m, self._theta],
-                  device=m.device)
+        launch(K.bending_vertex_area, m.n_faces, [x, m.arrays.faces, self._a], m.device)
+        launch(K.bending_edge_curvature, m.n_edges, [x, m.arrays.edges, m.arrays.edge_opposite, self._m, self._theta],
+               m.device)
 
     def _record(self, state):
         m = self.model
@@ -51,11 +51,11 @@ class BendingTerm(Term):
         mi, ai, cm, ca = (wp.zeros(n, dtype=dt, device=dev) for _ in range(4))
         theta = wp.zeros(m.n_edges, dtype=dt, device=dev)
         return [mi.zero_, ai.zero_,
-                launch_cmd(K.bending_vertex_area, m.n_faces, [state.x, m.faces, ai], dev),
-                launch_cmd(K.bending_edge_curvature, m.n_edges, [state.x, m.edges, m.opposite, mi, theta], dev),
+                launch_cmd(K.bending_vertex_area, m.n_faces, [state.x, m.arrays.faces, ai], dev),
+                launch_cmd(K.bending_edge_curvature, m.n_edges, [state.x, m.arrays.edges, m.arrays.edge_opposite, mi, theta], dev),
                 launch_cmd(K.bending_coefficients, n, [mi, ai, self._h0, self.kappa, cm, ca], dev),
-                launch_cmd(K.bending_edge_force, m.n_edges, [state.x, m.edges, m.opposite, theta, cm, state.f], dev),
-                launch_cmd(K.bending_face_force, m.n_faces, [state.x, m.faces, ca, state.f], dev)]
+                launch_cmd(K.bending_edge_force, m.n_edges, [state.x, m.arrays.edges, m.arrays.edge_opposite, theta, cm, state.f], dev),
+                launch_cmd(K.bending_face_force, m.n_faces, [state.x, m.arrays.faces, ca, state.f], dev)]
 
     def mean_curvature_per_um(self, state: State) -> np.ndarray:
         """H_i on the current shape (1/µm)."""
@@ -64,8 +64,8 @@ class BendingTerm(Term):
 
     def energy(self, state):
         self._accumulate(state.x)
-        wp.launch(K.bending_energy, self.model.n_vertices, inputs=[self._m, self._a, self._h0, self.kappa, self._e],
-                  device=self.model.device)
+        launch(K.bending_energy, self.model.n_vertices, [self._m, self._a, self._h0, self.kappa, self._e],
+               self.model.device)
         return float(np.sum(self._e.numpy(), dtype=np.float64))
 
     def describe(self):

@@ -3,8 +3,8 @@
 A constraint has ``project_force(state)`` (after the forces are assembled, before integration)
 and ``project_state(state)`` (after integration). ``poles``: the paper's six poles — the vertices
 where ±x, ±y, ±z from the cell centre pierce the surface — move only along their axis
-(PHYSICS.md §2); ``free``: net translation and rotation are removed from velocities and forces
-each step; ``trap`` (floating cell in the optical trap) is a later issue and means no constraint.
+(docs/physics.md §2); ``free``: net translation and rotation are removed from velocities and forces
+each step; ``trap`` (a cell floating in the optical trap) has no kinematic constraint.
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ import weakref
 import warp as wp
 
 from .kernels import constraints as K
-from .model import Model, State, launch_cmd
+from .launches import launch_cmd
+from .model import Model, State
 
 
 class Constraint:
@@ -62,14 +63,14 @@ class PoleConstraint(Constraint):
     def _record(self, state, which):
         m = self.model
         if which == "force":
-            return [launch_cmd(K.pole_project_vectors, 6, [m.pole_index_array, m.pole_axis_array, state.f, state.v],
+            return [launch_cmd(K.pole_project_vectors, 6, [m.arrays.pole_indices, m.arrays.pole_axes, state.f, state.v],
                                m.device)]
-        return [launch_cmd(K.pole_project_positions, 6, [m.pole_index_array, m.pole_axis_array, m.vec(m.center_um),
+        return [launch_cmd(K.pole_project_positions, 6, [m.arrays.pole_indices, m.arrays.pole_axes, m.vec(m.center_um),
                                                          state.x, state.v], m.device)]
 
     def restrict_cmds(self, field):
         m = self.model
-        return [launch_cmd(K.pole_project_field, 6, [m.pole_index_array, m.pole_axis_array, field], m.device)]
+        return [launch_cmd(K.pole_project_field, 6, [m.arrays.pole_indices, m.arrays.pole_axes, field], m.device)]
 
     def describe(self):
         return {"name": self.name, "vertices": [int(i) for i in self.model.pole_indices],
@@ -93,16 +94,14 @@ class RigidMotionConstraint(Constraint):
         m = self.model
         n = m.n_vertices
         return [self._moments.zero_,
-                launch_cmd(K.rigid_moments, n, [state.x, m.mass, state.v, state.f, self._moments], m.device),
+                launch_cmd(K.rigid_moments, n, [state.x, m.arrays.mass, state.v, state.f, self._moments], m.device),
                 launch_cmd(K.rigid_solve, 1, [self._moments, self._coef], m.device),
-                launch_cmd(K.rigid_apply, n, [self._coef, state.x, m.mass, state.v, state.f], m.device)]
+                launch_cmd(K.rigid_apply, n, [self._coef, state.x, m.arrays.mass, state.v, state.f], m.device)]
 
 
 def build_constraints(model: Model) -> list[Constraint]:
-    """The kinematic constraints a ``[constraints]`` table asks for (``trap``: none yet)."""
-    mode = model.constraints.mode
-    if mode == "poles":
-        return [PoleConstraint(model)]
-    if mode == "free":
-        return [RigidMotionConstraint(model)]
-    return []
+    """The kinematic constraints a ``[constraints]`` table asks for (warp_rbc.registry.CONSTRAINTS)."""
+    from .registry import CONSTRAINTS, resolve
+
+    cls = resolve(CONSTRAINTS[model.constraints.mode])
+    return [cls(model)] if cls is not None else []

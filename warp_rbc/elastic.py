@@ -1,14 +1,14 @@
 """In-plane elastic terms of the membrane (kernels in ``warp_rbc.kernels.elastic``).
 
 - ``linear``: geometrically linear constant-strain triangles about the rest shape (the paper's
-  membrane theory; the exact discrete counterpart of PHYSICS.md §5 at any load amplitude);
+  membrane theory; the exact discrete counterpart of docs/physics.md §5 at any load amplitude);
 - ``hookean``: the same triangles on the Green strain (St Venant–Kirchhoff): Hooke's law at small
   strain, invariant under rigid rotations of any size;
 - ``springs``: edge springs (linear, or worm-like chain + power-law repulsion), optionally with
   per-triangle area springs;
 - a global area term (``global_area_modulus_uN_per_m`` > 0), with any model.
 
-Spring network moduli (PHYSICS.md §5): on a regular triangular lattice, springs of stiffness k
+Spring network moduli (docs/physics.md §5): on a regular triangular lattice, springs of stiffness k
 give μ = √3k/4 and K = √3k/2, i.e. Eh = 2√3k/3 and ν = 1/3. Here each edge gets
 k_e = Eh·Σ_t A_t/ℓ_e² over its two triangles, which is k = √3Eh/2 on the regular lattice
 (so Eh is the scene's value and ν = 1/3) and keeps the dilation stiffness of every triangle exact
@@ -26,7 +26,9 @@ import numpy as np
 import warp as wp
 
 from .kernels import elastic as K
-from .model import Model, State, Term, launch_cmd
+from .launches import launch, launch_cmd
+from .model import Model, State
+from .term import Term
 
 #: WLC rest extension x0 = L0/ℓmax (Fedosov, Caswell & Karniadakis 2010)
 WLC_REST_EXTENSION = 1.0 / 2.2
@@ -55,8 +57,10 @@ class MembraneTerm(Term):
     def _args(self, state: State, out) -> list:
         m = self.model
         if self.name == "linear":
-            return [state.x, m.X, m.faces, m.face_e1, m.face_e2, m.face_dm_inv, m.face_area0, self.mu, self.lam, out]
-        return [state.x, m.faces, m.face_dm_inv, m.face_area0, self.mu, self.lam, out]
+            a = m.arrays
+            return [state.x, a.rest_vertices_um, a.faces, a.face_e1, a.face_e2, a.face_dm_inv, a.face_area0_um2,
+                    self.mu, self.lam, out]
+        return [state.x, m.arrays.faces, m.arrays.face_dm_inv, m.arrays.face_area0_um2, self.mu, self.lam, out]
 
     def _record(self, state):
         kernel = K.cst_linear_force if self.name == "linear" else K.cst_hookean_force
@@ -64,7 +68,7 @@ class MembraneTerm(Term):
 
     def energy(self, state: State) -> float:
         kernel = K.cst_linear_energy if self.name == "linear" else K.cst_hookean_energy
-        wp.launch(kernel, self.model.n_faces, inputs=self._args(state, self._energy), device=self.model.device)
+        launch(kernel, self.model.n_faces, self._args(state, self._energy), self.model.device)
         return float(np.sum(self._energy.numpy(), dtype=np.float64))
 
     def describe(self):
@@ -80,10 +84,10 @@ class SpringTerm(Term):
         super().__init__(model)
         self.law = model.membrane.spring_law
         self.name = f"springs-{self.law}"
-        X, e = model.rest_vertices_um, model.edges_np
+        X, e = model.rest_vertices_um, model.edges
         l0 = np.linalg.norm(X[e[:, 1]] - X[e[:, 0]], axis=1)
         # the two faces of each edge: (a, b, c) and (b, a, d)
-        o = model.opposite_np
+        o = model.edge_opposite
         a1 = 0.5 * np.linalg.norm(np.cross(X[e[:, 1]] - X[e[:, 0]], X[o[:, 0]] - X[e[:, 0]]), axis=1)
         a2 = 0.5 * np.linalg.norm(np.cross(X[e[:, 0]] - X[e[:, 1]], X[o[:, 1]] - X[e[:, 1]]), axis=1)
         k = model.membrane.Eh_uN_per_m * (a1 + a2) / l0 ** 2
@@ -102,13 +106,13 @@ class SpringTerm(Term):
 
     def _record(self, state):
         m = self.model
-        return [launch_cmd(K.spring_force, m.n_edges, [state.x, m.edges, *self._arrays, self._law, state.f,
+        return [launch_cmd(K.spring_force, m.n_edges, [state.x, m.arrays.edges, *self._arrays, self._law, state.f,
                                                         self.overstretched], m.device)]
 
     def energy(self, state):
         m = self.model
-        wp.launch(K.spring_energy, m.n_edges, inputs=[state.x, m.edges, *self._arrays, self._law, self._energy],
-                  device=m.device)
+        launch(K.spring_energy, m.n_edges, [state.x, m.arrays.edges, *self._arrays, self._law, self._energy],
+               m.device)
         return float(np.sum(self._energy.numpy(), dtype=np.float64))
 
     def describe(self):
@@ -128,13 +132,14 @@ class LocalAreaTerm(Term):
 
     def _record(self, state):
         m = self.model
-        return [launch_cmd(K.local_area_force, m.n_faces, [state.x, m.faces, m.face_area0, self.modulus, state.f],
+        return [launch_cmd(K.local_area_force, m.n_faces,
+                           [state.x, m.arrays.faces, m.arrays.face_area0_um2, self.modulus, state.f],
                            m.device)]
 
     def energy(self, state):
         m = self.model
-        wp.launch(K.local_area_energy, m.n_faces, inputs=[state.x, m.faces, m.face_area0, self.modulus,
-                                                          self._energy], device=m.device)
+        launch(K.local_area_energy, m.n_faces, [state.x, m.arrays.faces, m.arrays.face_area0_um2, self.modulus,
+                                                self._energy], m.device)
         return float(np.sum(self._energy.numpy(), dtype=np.float64))
 
     def describe(self):
@@ -154,14 +159,13 @@ class GlobalAreaTerm(Term):
     def _record(self, state):
         m = self.model
         return [self._area.zero_,
-                launch_cmd(K.total_area, m.n_faces, [state.x, m.faces, self._area], m.device),
-                launch_cmd(K.global_area_force, m.n_faces, [state.x, m.faces, self._area, wp.float64(m.area0_um2),
+                launch_cmd(K.total_area, m.n_faces, [state.x, m.arrays.faces, self._area], m.device),
+                launch_cmd(K.global_area_force, m.n_faces, [state.x, m.arrays.faces, self._area, wp.float64(m.area0_um2),
                                                             wp.float64(self.modulus_uN_per_m), state.f], m.device)]
 
     def area_um2(self, state) -> float:
         self._area.zero_()
-        wp.launch(K.total_area, self.model.n_faces, inputs=[state.x, self.model.faces, self._area],
-                  device=self.model.device)
+        launch(K.total_area, self.model.n_faces, [state.x, self.model.arrays.faces, self._area], self.model.device)
         return float(self._area.numpy()[0])
 
     def energy(self, state):

@@ -73,3 +73,15 @@ def sweep_figure(curves: dict, param: str, path, title: str = "", ylabel: str = 
     if title:
         ax.set_title(title)
     return save(fig, path)
+
+
+def history_figure(path, hist: dict) -> Path:
+    """history.png: the major axis (µm) and the force residual against the step."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    ax1.plot(hist["step"], hist["major_axis_um"], "o-", ms=3)
+    ax1.set_ylabel("major axis (µm)")
+    ax2.semilogy(hist["step"], np.maximum(hist["residual"], 1e-300), "o-", ms=3)
+    ax2.set_ylabel("residual")
+    ax2.set_xlabel("step")
+    fig.tight_layout()
+    return save(fig, path)

@@ -6,13 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .figures import save  # noqa: E402
+from .figures import plt, save
 
 SHORT = {"membrane.Eh_uN_per_m": ("Eh", "µN/m"), "cell.radius_um": ("ρ", "µm")}
 

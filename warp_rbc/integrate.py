@@ -1,10 +1,17 @@
-"""Solvers (kernels in ``warp_rbc.kernels.integrate``): they only integrate ``state.f``.
+"""Explicit solvers (kernels in ``warp_rbc.kernels.integrate``): they only integrate ``state.f``.
 
-- ``fire``: FIRE 2.0 (Guénolé et al. 2020) on a semi-implicit Euler step; equilibrium only (its
-  time is not physical).
+The solver contract (every solver, warp_rbc.viscous too): ``step(state, control, dt)`` advances
+x and v from the forces assembled in ``state.f`` (the loop in warp_rbc.coupling.base advances
+``state.step`` and ``state.time_s``); ``stability_limit()`` is the largest stable dt (s) on the
+shape it was estimated on; ``force_constraints(constraints)`` the constraints whose force
+projection the loop still applies (a solver that enforces one itself leaves it out); the time
+step comes from one rule, :func:`choose_dt`.
+
+- ``fire``: FIRE 2.0 (Guénolé et al. 2020) on a semi-implicit Euler step — a minimizer, for
+  equilibrium only (its time is not physical, its step adapts between dt_min and dt_max).
 - ``damped``: m dv/dt = f − γv with the fluid's mass and the local viscous drag of the Model
   (physical units), semi-implicit Euler with the drag implicit.
-- ``overdamped``: γ dx/dt = f (Reynolds ≪ 1, PHYSICS.md §6), forward Euler.
+- ``overdamped``: γ dx/dt = f (Reynolds ≪ 1, docs/physics.md §6), forward Euler.
 
 Time step: :func:`estimate_stiffness` measures the largest eigenvalue ω²_max of M⁻¹K (K the
 tangent stiffness of all force terms on the rest shape) by power iteration on finite-difference
@@ -22,7 +29,9 @@ import warp as wp
 
 from .errors import SceneError
 from .kernels import integrate as K
-from .model import Model, State, launch_cmd, stiffness_times
+from .launches import launch_cmd
+from .model import Model, State
+from .term import stiffness_times
 
 AUTO_SAFETY = 0.5
 #: the power-iteration estimate approaches ω²_max from below; the limit uses this margin on it
@@ -35,17 +44,35 @@ class StiffnessEstimate:
     damping_rate_min: float    # smallest γ/m (1/s)
     iterations: int
 
+    @property
+    def omega2_bound(self) -> float:
+        """ω²_max with the margin the power iteration's approach from below needs (1/s²)."""
+        return self.omega2_max * POWER_MARGIN
+
     def limit_s(self, integrator: str) -> float:
-        """The explicit stability limit of ``integrator`` (s)."""
-        w2 = self.omega2_max * POWER_MARGIN
-        b = self.damping_rate_min
-        if integrator == "fire":
-            return 2.0 / np.sqrt(w2)
-        if integrator == "damped":
-            return (b + np.sqrt(b * b + 4.0 * w2)) / w2
-        if integrator == "overdamped":
-            return 2.0 * b / w2
-        raise ValueError(integrator)
+        """The explicit stability limit (s) of the solver named ``integrator``."""
+        return SOLVERS[integrator].limit_of(self)
+
+
+def choose_dt(dt_s: float | str, limit_s: float, what: str, source: str = "<scene>", cap_s: float | None = None,
+              check_limit: bool = True) -> float:
+    """The one time-step rule: ``"auto"`` takes AUTO_SAFETY × the stability limit (and at most
+    ``cap_s``, a physical time scale the step must resolve); an explicit dt above the limit is
+    refused (SceneError on ``solver.dt_s``; ``check_limit=False`` skips that, for tests that force
+    a blow-up). ``what`` names the step in the message. A limit that is 0 or not finite (no drag
+    where the step needs one, a stiffness beyond float range) is refused on ``solver.dt_s``."""
+    if not (np.isfinite(limit_s) and limit_s > 0):
+        raise SceneError(source, "solver.dt_s", f"the {what} has no stable time step on this mesh (stability "
+                         f"limit {limit_s:.4g} s: no drag where it needs one, or a stiffness beyond float range)",
+                         "a drag > 0 and a membrane modulus within its documented range")
+    if dt_s == "auto":
+        dt = AUTO_SAFETY * limit_s
+        return min(dt, cap_s) if cap_s is not None else dt
+    dt = float(dt_s)
+    if check_limit and dt > limit_s:
+        raise SceneError(source, "solver.dt_s", f"{dt:.4g} s is above the stability limit {limit_s:.4g} s of the "
+                         f"{what} on this mesh", f'dt_s <= {limit_s:.4g} or "auto"')
+    return dt
 
 
 def largest_eigenvalue(apply_k, solve_b, b_norm2, u: np.ndarray, iterations: int) -> float:
@@ -68,16 +95,17 @@ def estimate_stiffness(model: Model, terms, iterations: int = 80, seed: int = 0,
     """Power iteration for the largest eigenvalue of M⁻¹K at ``positions_um`` (default: rest)."""
     x0 = model.rest_vertices_um if positions_um is None else np.asarray(positions_um, dtype=np.float64)
     st = State(model, x0)
-    mass = model.mass_np[:, None]
+    terms = [t for t in terms if t.has_stiffness]
+    mass = model.mass[:, None]
     lam = largest_eigenvalue(lambda u: stiffness_times(st, terms, x0, u), lambda k: k / mass,
                              lambda u: float(np.sum(mass * u * u)),
                              np.random.default_rng(seed).standard_normal(x0.shape), iterations)
-    rate = model.drag_np / model.mass_np
+    rate = model.drag / model.mass
     return StiffnessEstimate(omega2_max=max(lam, 1e-300), damping_rate_min=float(rate.min()), iterations=iterations)
 
 
 class Solver:
-    """Base: ``step(state)`` advances x and v from the forces in ``state.f``."""
+    """Base of the explicit solvers: a recorded program of kernels per state, dt on the device."""
 
     name = "solver"
     physical_time = False
@@ -90,6 +118,17 @@ class Solver:
         self._programs = {}
         self.reset()
 
+    @staticmethod
+    def limit_of(estimate: StiffnessEstimate) -> float:  # pragma: no cover - abstract
+        """The stability limit (s) of this integrator for a stiffness estimate."""
+        raise NotImplementedError
+
+    def stability_limit(self) -> float:
+        return self.limit_s
+
+    def force_constraints(self, constraints: list) -> list:
+        return list(constraints)
+
     def reset(self) -> None:
         c = np.zeros(8)
         c[K.DT] = self.dt0_s
@@ -99,15 +138,16 @@ class Solver:
     def dt_s(self) -> float:
         return float(self.ctrl.numpy()[K.DT])
 
-    def step(self, state: State) -> None:
+    def step(self, state: State, control=None, dt: float | None = None) -> None:
+        """One step of ``dt`` (s; the solver's own dt0 when None — FIRE adapts it itself)."""
+        if dt is not None and dt != self.dt0_s and self.physical_time:
+            self.dt0_s = float(dt)
+            self.reset()
         prog = self._programs.get(id(state))
         if prog is None or prog[0] is not state:
             prog = self._programs[id(state)] = (state, self._record(state))
         for call in prog[1]:
             call()
-        state.step += 1
-        if self.physical_time:
-            state.time_s += self.dt0_s
 
     def _record(self, state):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -123,6 +163,11 @@ class FireSolver(Solver):
 
     name = "fire"
     N_DELAY, F_INC, F_DEC, ALPHA_START, F_ALPHA = 20, 1.1, 0.5, 0.25, 0.99
+
+    @staticmethod
+    def limit_of(estimate):
+        """2/ω_max: semi-implicit Euler."""
+        return 2.0 / np.sqrt(estimate.omega2_bound)
 
     def __init__(self, model, dt_s, limit_s, dt_max_s: float | None = None):
         self.params = wp.array(np.array([dt_max_s or max(0.5 * limit_s, dt_s), 0.02 * dt_s, self.N_DELAY, self.F_INC,
@@ -143,16 +188,22 @@ class FireSolver(Solver):
         return [self.sums.zero_,
                 launch_cmd(K.fire_reduce, n, [state.f, state.v, self.sums], m.device),
                 launch_cmd(K.fire_control, 1, [self.sums, self.params, self.ctrl], m.device),
-                launch_cmd(K.fire_update, n, [state.f, m.inv_mass, self.ctrl, state.x, state.v], m.device)]
+                launch_cmd(K.fire_update, n, [state.f, m.arrays.inv_mass, self.ctrl, state.x, state.v], m.device)]
 
 
 class DampedSolver(Solver):
     name = "damped"
     physical_time = True
 
+    @staticmethod
+    def limit_of(estimate):
+        """(b + √(b² + 4ω²))/ω², b = γ/m: semi-implicit Euler with the drag implicit."""
+        w2, b = estimate.omega2_bound, estimate.damping_rate_min
+        return (b + np.sqrt(b * b + 4.0 * w2)) / w2
+
     def _record(self, state):
         m = self.model
-        return [launch_cmd(K.damped_update, m.n_vertices, [state.f, m.inv_mass, m.damping_rate, self.ctrl, state.x,
+        return [launch_cmd(K.damped_update, m.n_vertices, [state.f, m.arrays.inv_mass, m.arrays.damping_rate_per_s, self.ctrl, state.x,
                                                            state.v], m.device)]
 
 
@@ -160,9 +211,14 @@ class OverdampedSolver(Solver):
     name = "overdamped"
     physical_time = True
 
+    @staticmethod
+    def limit_of(estimate):
+        """2b/ω², b = γ/m: forward Euler on γ dx/dt = f."""
+        return 2.0 * estimate.damping_rate_min / estimate.omega2_bound
+
     def _record(self, state):
         m = self.model
-        return [launch_cmd(K.overdamped_update, m.n_vertices, [state.f, m.inv_drag, self.ctrl, state.x, state.v],
+        return [launch_cmd(K.overdamped_update, m.n_vertices, [state.f, m.arrays.inv_drag, self.ctrl, state.x, state.v],
                            m.device)]
 
 
@@ -171,18 +227,8 @@ SOLVERS = {"fire": FireSolver, "damped": DampedSolver, "overdamped": OverdampedS
 
 def make_solver(model: Model, integrator: str, dt_s: float | str, estimate: StiffnessEstimate,
                 source: str = "<scene>", check_limit: bool = True) -> Solver:
-    """The solver with dt = AUTO_SAFETY × limit for ``"auto"``; an explicit dt above the stability
-    limit raises SceneError on ``solver.dt_s`` (``check_limit=False`` skips that check, for tests
-    that force a blow-up)."""
-    if integrator in ("damped", "overdamped") and estimate.damping_rate_min <= 0:
-        raise SceneError(source, "medium.viscosity_mPa_s", f"the {integrator} integrator needs a viscous drag "
-                         "(medium + cytosol viscosity is 0)", "a viscosity > 0")
-    limit = estimate.limit_s(integrator)
-    if dt_s == "auto":
-        dt = AUTO_SAFETY * limit
-    else:
-        dt = float(dt_s)
-        if check_limit and dt > limit:
-            raise SceneError(source, "solver.dt_s", f"{dt:.4g} s is above the stability limit {limit:.4g} s of the "
-                             f"{integrator} integrator on this mesh", f'dt_s <= {limit:.4g} or "auto"')
-    return SOLVERS[integrator](model, dt, limit)
+    """The explicit solver ``integrator`` with its dt from :func:`choose_dt`."""
+    cls = SOLVERS[integrator]
+    limit = cls.limit_of(estimate)
+    dt = choose_dt(dt_s, limit, f"{integrator} integrator", source, check_limit=check_limit)
+    return cls(model, dt, limit)

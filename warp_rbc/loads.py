@@ -6,7 +6,8 @@ from the cell centre. They follow the current shape (normals, areas and angles o
 mesh) — except with the geometrically linear membrane, whose equilibrium is written on the
 reference configuration: there they act on the rest geometry (a dead load), which keeps the
 linear model exactly linear. ``point``: a force (pN) shared equally by the vertices within
-``radius_um`` of ``position_um`` on the rest shape (a dead load).
+``radius_um`` of ``position_um`` on the rest shape (a dead load). Each load's amplitude (or
+force) is scaled by the Control's ``load_scale`` of its index (1 unless a schedule changes it).
 """
 
 from __future__ import annotations
@@ -16,16 +17,38 @@ import warp as wp
 
 from .errors import SceneError
 from .kernels import loads as K
-from .model import Model, Term, launch_cmd
+from .launches import launch, launch_cmd
+from .model import Model
 from .scene import LoadSpec
+from .term import Term
 
 KINDS = {"uniform": K.UNIFORM, "cos2": K.COS2, "legendre": K.LEGENDRE}
 
 
-class TractionLoadTerm(Term):
-    def __init__(self, model: Model, spec: LoadSpec, follower: bool | None = None):
+class _ScaledLoad(Term):
+    """A load whose amplitude the Control scales: its programs are recorded anew on a change."""
+
+    def __init__(self, model: Model, spec: LoadSpec, index: int):
         super().__init__(model)
         self.spec = spec
+        self.index = index
+        self.scale = 1.0
+
+    def update(self, control) -> None:
+        scale = control.load_scale[self.index] if self.index < len(control.load_scale) else 1.0
+        if scale != self.scale:
+            self.scale = scale
+            self.invalidate()
+
+
+class TractionLoadTerm(_ScaledLoad):
+    @classmethod
+    def from_spec(cls, model: Model, spec: LoadSpec, index: int = 0, source: str = "<scene>"):
+        """The term of a traction entry; None for amplitude 0 (no term is built)."""
+        return cls(model, spec, index=index) if spec.amplitude_Pa != 0.0 else None
+
+    def __init__(self, model: Model, spec: LoadSpec, follower: bool | None = None, index: int = 0):
+        super().__init__(model, spec, index)
         self.follower = (model.membrane.model != "linear") if follower is None else bool(follower)
         self.name = f"load-{spec.kind}"
         axis = np.asarray(spec.axis, dtype=np.float64)
@@ -33,8 +56,8 @@ class TractionLoadTerm(Term):
 
     def _inputs(self, geom, out) -> list:
         m = self.model
-        return [geom, m.faces, KINDS[self.spec.kind], int(self.spec.degree), m.s(self.spec.amplitude_Pa),
-                m.vec(self.axis), m.vec(m.center_um), out]
+        return [geom, m.arrays.faces, KINDS[self.spec.kind], int(self.spec.degree),
+                m.s(self.spec.amplitude_Pa * self.scale), m.vec(self.axis), m.vec(m.center_um), out]
 
     def _record(self, state):
         m = self.model
@@ -42,7 +65,7 @@ class TractionLoadTerm(Term):
             return [launch_cmd(K.traction_load, m.n_faces, self._inputs(state.x, state.f), m.device)]
         # a dead load: computed once on the rest shape, then added
         cached = wp.zeros(m.n_vertices, dtype=m.vec3, device=m.device)
-        wp.launch(K.traction_load, m.n_faces, inputs=self._inputs(m.X, cached), device=m.device)
+        launch(K.traction_load, m.n_faces, self._inputs(m.arrays.rest_vertices_um, cached), m.device)
         return [launch_cmd(K.add_forces, m.n_vertices, [cached, state.f], m.device)]
 
     def describe(self):
@@ -54,12 +77,15 @@ class TractionLoadTerm(Term):
         return d
 
 
-class PointLoadTerm(Term):
+class PointLoadTerm(_ScaledLoad):
     name = "load-point"
 
+    @classmethod
+    def from_spec(cls, model: Model, spec: LoadSpec, index: int = 0, source: str = "<scene>"):
+        return cls(model, spec, source, index)
+
     def __init__(self, model: Model, spec: LoadSpec, source: str = "<scene>", index: int = 0):
-        super().__init__(model)
-        self.spec = spec
+        super().__init__(model, spec, index)
         d = np.linalg.norm(model.rest_vertices_um - np.asarray(spec.position_um), axis=1)
         idx = np.flatnonzero(d <= spec.radius_um)
         if len(idx) == 0:
@@ -68,21 +94,19 @@ class PointLoadTerm(Term):
                              f"(nearest at {d.min():.4g} µm)", f"a radius >= {d.min():.4g}")
         self.vertices = idx.astype(np.int32)
         self._idx = wp.array(self.vertices, dtype=wp.int32, device=model.device)
-        self._each = model.vec(np.asarray(spec.force_pN) / len(idx))
 
     def _record(self, state):
         m = self.model
-        return [launch_cmd(K.point_load, len(self.vertices), [self._idx, self._each, state.f], m.device)]
+        each = m.vec(np.asarray(self.spec.force_pN) * self.scale / len(self.vertices))
+        return [launch_cmd(K.point_load, len(self.vertices), [self._idx, each, state.f], m.device)]
 
     def describe(self):
         return {"name": self.name, "force_pN": list(self.spec.force_pN), "vertices": len(self.vertices)}
 
 
 def build_load_terms(model: Model, source: str = "<scene>") -> list[Term]:
-    terms: list[Term] = []
-    for i, spec in enumerate(model.loads):
-        if spec.kind == "point":
-            terms.append(PointLoadTerm(model, spec, source, i))
-        elif spec.amplitude_Pa != 0.0:
-            terms.append(TractionLoadTerm(model, spec))
-    return terms
+    """The terms of the ``[[loads]]`` entries, by kind (warp_rbc.registry.LOAD_KINDS)."""
+    from .registry import LOAD_KINDS, resolve
+
+    terms = (resolve(LOAD_KINDS[spec.kind]).from_spec(model, spec, i, source) for i, spec in enumerate(model.loads))
+    return [t for t in terms if t is not None]

@@ -1,18 +1,15 @@
 """Model (immutable: rest mesh, topology, materials, constraint sets, lumped mass and drag) and
 State (mutable: positions, velocities, forces, time) of the membrane, after Warp's simulator
-lineage (DESIGN.md): force terms add into ``state.f``, a solver only integrates.
+lineage (docs/architecture.md): force terms add into ``state.f``, a solver only integrates.
 
 Units: µm, pN, s; mass in pN·s²/µm, drag in pN·s/µm.
 """
 
 from __future__ import annotations
 
-import weakref
-from collections import Counter
-from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import warp as wp
@@ -39,18 +36,61 @@ def lame_moduli(Eh_uN_per_m: float, poisson_ratio: float) -> tuple[float, float]
 
 
 @dataclass(frozen=True, eq=False)
-class Model:
-    """Everything about the membrane that does not change during a run.
+class ModelArrays:
+    """The Model's Warp arrays, the copies the kernels read (precision: the Model's ``scalar`` and
+    ``vec3``). V vertices, F faces, E edges."""
 
-    NumPy copies (float64) of the rest geometry sit beside the Warp arrays the kernels read.
-    ``mass`` is the enclosed fluid's mass lumped to the vertices by area; ``drag`` a local
+    rest_vertices_um: wp.array
+    """(V,) vec3 — rest positions (µm)."""
+    faces: wp.array
+    """(F,) vec3i — vertex indices of each triangle, counter-clockwise seen from outside."""
+    edges: wp.array
+    """(E,) vec2i — the two vertices of each edge."""
+    edge_opposite: wp.array
+    """(E,) vec2i — the vertex opposite each edge in its two triangles."""
+    face_e1: wp.array
+    """(F,) vec3 — rest in-plane unit vector along the first edge."""
+    face_e2: wp.array
+    """(F,) vec3 — rest in-plane unit vector n × e1."""
+    face_dm_inv: wp.array
+    """(F,) mat22 — inverse of the rest edge matrix Dm = [e·(x1−x0), e·(x2−x0)] (1/µm)."""
+    face_area0_um2: wp.array
+    """(F,) scalar — rest triangle areas (µm²)."""
+    face_rest_normal: wp.array
+    """(F,) vec3 — rest unit normals (outward)."""
+    mass: wp.array
+    """(V,) scalar — lumped mass (pN·s²/µm)."""
+    inv_mass: wp.array
+    """(V,) scalar — 1/mass (µm/(pN·s²))."""
+    drag: wp.array
+    """(V,) scalar — local drag γ_i (pN·s/µm)."""
+    inv_drag: wp.array
+    """(V,) scalar — 1/γ_i, 0 where γ_i = 0 (µm/(pN·s))."""
+    damping_rate_per_s: wp.array
+    """(V,) scalar — γ_i/m_i (1/s)."""
+    pole_indices: wp.array
+    """(6,) int32 — the pole vertices, order +x, −x, +y, −y, +z, −z."""
+    pole_axes: wp.array
+    """(6,) vec3 — the axis each pole slides on."""
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """Everything about the membrane that does not change during a run, built once by
+    :meth:`from_scene` (the only reader of the scene's specs) or :meth:`build`.
+
+    NumPy fields (float64 on the host) sit beside ``arrays``, their Warp copies under the same
+    names. ``mass`` is the enclosed fluid's mass lumped to the vertices by area; ``drag`` a local
     (free-draining) viscous drag, γ_i = 3(η_medium + η_cytosol)·A_i/(2R), which gives a rigid
-    sphere of radius R the Stokes drag 6π(η_medium + η_cytosol)R.
+    sphere of radius R the Stokes drag 6π(η_medium + η_cytosol)R (docs/physics.md §6).
     """
 
     device: Any
+    """The Warp device the arrays live on."""
     precision: str
+    """"float64" or "float32": the kernels' scalar type."""
     surface: Surface
+    """The rest mesh (µm)."""
     membrane: MembraneSpec
     volume: VolumeSpec
     constraints: ConstraintsSpec
@@ -58,20 +98,35 @@ class Model:
     medium_viscosity_mPa_s: float
     cell_viscosity_mPa_s: float
     center_um: np.ndarray
-    edges_np: np.ndarray
-    opposite_np: np.ndarray
-    face_area0_np: np.ndarray
-    vertex_area0_np: np.ndarray
-    mass_np: np.ndarray
-    drag_np: np.ndarray
+    """(3,) volume centroid of the rest shape (µm): the poles' and loads' centre."""
+    edges: np.ndarray
+    """(E, 2) int — the two vertices of each edge."""
+    edge_opposite: np.ndarray
+    """(E, 2) int — the vertex opposite each edge in its two triangles."""
+    face_area0_um2: np.ndarray
+    """(F,) rest triangle areas (µm²)."""
+    vertex_area0_um2: np.ndarray
+    """(V,) rest vertex areas, a third of the adjacent triangles' (µm²)."""
+    mass: np.ndarray
+    """(V,) lumped mass (pN·s²/µm)."""
+    drag: np.ndarray
+    """(V,) local drag γ_i (pN·s/µm)."""
     volume0_um3: float
+    """Rest enclosed volume (µm³)."""
     area0_um2: float
+    """Rest surface area (µm²)."""
     mean_edge_um: float
+    """Mean rest edge length (µm): the length scale of the residual and finite differences."""
     equivalent_radius_um: float
+    """R = √(A0/4π) (µm)."""
     pole_indices: np.ndarray
+    """(6,) the pole vertices, order +x, −x, +y, −y, +z, −z."""
     pole_axes: np.ndarray
+    """(6, 3) the axis each pole slides on."""
     pole_max_angle_rad: float
-    warp: dict = field(repr=False)
+    """The largest angle between a pole vertex and its axis, seen from the centre (rad)."""
+    arrays: ModelArrays
+    """The Warp copies."""
 
     # ---- sizes and types
     @property
@@ -84,7 +139,7 @@ class Model:
 
     @property
     def n_edges(self) -> int:
-        return len(self.edges_np)
+        return len(self.edges)
 
     @property
     def scalar(self):
@@ -100,21 +155,17 @@ class Model:
 
     @property
     def rest_vertices_um(self) -> np.ndarray:
+        """(V, 3) rest positions (µm)."""
         return self.surface.vertices_um
 
     @property
-    def faces_np(self) -> np.ndarray:
+    def faces(self) -> np.ndarray:
+        """(F, 3) int32 vertex indices of each triangle."""
         return self.surface.faces
 
     @property
     def lame_uN_per_m(self) -> tuple[float, float]:
         return lame_moduli(self.membrane.Eh_uN_per_m, self.membrane.poisson_ratio)
-
-    def __getattr__(self, name):  # Warp arrays: model.X, model.faces, model.inv_mass, ...
-        arrays = self.__dict__.get("warp")
-        if arrays is not None and name in arrays:
-            return arrays[name]
-        raise AttributeError(name)
 
     def vec(self, value) -> Any:
         """A vec3 of the model's precision."""
@@ -123,6 +174,10 @@ class Model:
     def s(self, value: float) -> Any:
         """A scalar of the model's precision."""
         return self.scalar(float(value))
+
+    def state(self, positions_um: np.ndarray | None = None) -> "State":
+        """A new State at rest on ``positions_um`` (default: the rest shape)."""
+        return State(self, positions_um)
 
     # ---- construction
     @classmethod
@@ -180,31 +235,31 @@ class Model:
                             dtype=dtype, device=dev)
 
         inv_drag = np.where(drag > 0, 1.0 / np.where(drag > 0, drag, 1.0), 0.0)
-        arrays = {
-            "X": arr(X, vec3),
-            "faces": wp.array(faces, dtype=wp.vec3i, device=dev),
-            "edges": wp.array(edges, dtype=wp.vec2i, device=dev),
-            "opposite": wp.array(opposite, dtype=wp.vec2i, device=dev),
-            "face_e1": arr(e1, vec3),
-            "face_e2": arr(e2, vec3),
-            "face_dm_inv": arr(dm_inv, mat22),
-            "face_area0": arr(a_f, scalar),
-            "face_rest_normal": arr(n_f, vec3),
-            "mass": arr(mass, scalar),
-            "inv_mass": arr(1.0 / mass, scalar),
-            "drag": arr(drag, scalar),
-            "inv_drag": arr(inv_drag, scalar),
-            "damping_rate": arr(drag / mass, scalar),
-            "pole_index_array": wp.array(poles, dtype=wp.int32, device=dev),
-            "pole_axis_array": arr(axes, vec3),
-        }
+        arrays = ModelArrays(
+            rest_vertices_um=arr(X, vec3),
+            faces=wp.array(faces, dtype=wp.vec3i, device=dev),
+            edges=wp.array(edges, dtype=wp.vec2i, device=dev),
+            edge_opposite=wp.array(opposite, dtype=wp.vec2i, device=dev),
+            face_e1=arr(e1, vec3),
+            face_e2=arr(e2, vec3),
+            face_dm_inv=arr(dm_inv, mat22),
+            face_area0_um2=arr(a_f, scalar),
+            face_rest_normal=arr(n_f, vec3),
+            mass=arr(mass, scalar),
+            inv_mass=arr(1.0 / mass, scalar),
+            drag=arr(drag, scalar),
+            inv_drag=arr(inv_drag, scalar),
+            damping_rate_per_s=arr(drag / mass, scalar),
+            pole_indices=wp.array(poles, dtype=wp.int32, device=dev),
+            pole_axes=arr(axes, vec3),
+        )
         return cls(device=dev, precision=precision, surface=Surface(X, faces), membrane=membrane, volume=volume,
                    constraints=constraints, loads=tuple(loads), medium_viscosity_mPa_s=medium_viscosity_mPa_s,
-                   cell_viscosity_mPa_s=cell_viscosity_mPa_s, center_um=center, edges_np=edges,
-                   opposite_np=opposite, face_area0_np=a_f, vertex_area0_np=a_v, mass_np=mass, drag_np=drag,
+                   cell_viscosity_mPa_s=cell_viscosity_mPa_s, center_um=center, edges=edges,
+                   edge_opposite=opposite, face_area0_um2=a_f, vertex_area0_um2=a_v, mass=mass, drag=drag,
                    volume0_um3=volume0, area0_um2=area0, mean_edge_um=mean_edge_length_um(X, faces),
                    equivalent_radius_um=radius, pole_indices=poles, pole_axes=axes, pole_max_angle_rad=worst,
-                   warp=arrays)
+                   arrays=arrays)
 
 
 class State:
@@ -214,9 +269,13 @@ class State:
     def __init__(self, model: Model, positions_um: np.ndarray | None = None):
         self.model = model
         pos = model.rest_vertices_um if positions_um is None else np.asarray(positions_um, dtype=np.float64)
+        #: (V,) vec3 positions (µm)
         self.x = wp.array(pos.astype(model.np_dtype), dtype=model.vec3, device=model.device)
+        #: (V,) vec3 velocities (µm/s)
         self.v = wp.zeros(model.n_vertices, dtype=model.vec3, device=model.device)
+        #: (V,) vec3 forces (pN), assembled anew each step
         self.f = wp.zeros(model.n_vertices, dtype=model.vec3, device=model.device)
+        #: physical time (s; 0 for runs without physical time) and steps taken
         self.time_s = 0.0
         self.step = 0
 
@@ -229,114 +288,3 @@ class State:
 
     def set_positions(self, positions_um: np.ndarray) -> None:
         self.x.assign(np.asarray(positions_um, dtype=self.model.np_dtype))
-
-    def clone(self) -> "State":
-        other = State(self.model, self.vertices_um())
-        other.v.assign(self.v)
-        other.f.assign(self.f)
-        other.time_s, other.step = self.time_s, self.step
-        return other
-
-
-def forces_of(state: "State", terms, positions_um: np.ndarray) -> np.ndarray:
-    """(V, 3) forces (pN) of ``terms`` at ``positions_um``, evaluated on ``state`` (a scratch state:
-    its positions and forces are overwritten)."""
-    state.set_positions(positions_um)
-    state.f.zero_()
-    for t in terms:
-        t.apply(state)
-    return state.forces_pN()
-
-
-def stiffness_times(state: "State", terms, positions_um: np.ndarray, du: np.ndarray) -> np.ndarray:
-    """K·du (pN, (V, 3)), K = −∂f/∂x of ``terms`` at ``positions_um``, by central differences
-    −(f(x + h du) − f(x − h du))/(2h) with h = 1e-6 of the mean edge (1e-3 in float32)."""
-    m = state.model
-    h = m.mean_edge_um * (1e-6 if m.precision == "float64" else 1e-3)
-    plus, minus = forces_of(state, terms, positions_um + h * du), forces_of(state, terms, positions_um - h * du)
-    return -(plus - minus) / (2.0 * h)
-
-
-class Term:
-    """A force term: ``apply(state)`` adds its forces (pN) into ``state.f``; ``energy(state)``
-    returns its energy (pN·µm) or None for a non-conservative term. Subclasses implement
-    ``_record(state)``: the list of callables (recorded Warp launches, scratch resets) that
-    ``apply`` runs; it is built once per state and reused every step."""
-
-    name = "term"
-
-    def __init__(self, model: Model):
-        self.model = model
-        self._programs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-    def apply(self, state: State) -> None:
-        program = self._programs.get(state)
-        if program is None:
-            program = self._programs[state] = self._record(state)
-        for call in program:
-            call()
-
-    def _record(self, state: State) -> list[Callable[[], Any]]:  # pragma: no cover - abstract
-        raise NotImplementedError
-
-    def energy(self, state: State) -> float | None:
-        return None
-
-    def describe(self) -> dict:
-        return {"name": self.name}
-
-
-#: the active launch counters of :func:`counting_launches` (innermost last)
-_LAUNCH_COUNTERS: list[Counter] = []
-
-
-def kernel_name(kernel) -> str:
-    """``<kernel file>.<kernel>``, e.g. ``bending.bending_edge_force``: the file names the term."""
-    return f"{kernel.module.name.rsplit('.', 1)[-1]}.{kernel.key}"
-
-
-def launch_cmd(kernel, dim: int, inputs: list, device) -> Callable[[], Any]:
-    """A recorded Warp launch (replayed without re-resolving the arguments), as a callable.
-    Recorded inside :func:`counting_launches` blocks, each replay is counted in each of them under
-    :func:`kernel_name`."""
-    cmd = wp.launch(kernel, dim=dim, inputs=inputs, device=device, record_cmd=True)
-    if not _LAUNCH_COUNTERS:
-        return cmd.launch
-    counters, name, replay = tuple(_LAUNCH_COUNTERS), kernel_name(kernel), cmd.launch
-
-    def counted():
-        for counts in counters:  # nested blocks all count
-            counts[name] += 1
-        replay()
-
-    return counted
-
-
-@contextmanager
-def counting_launches():
-    """Count every Warp kernel launch in the block — direct ``wp.launch`` calls and replays of the
-    launches recorded there by :func:`launch_cmd` — by :func:`kernel_name`; yields the Counter.
-    (A program recorded inside the block keeps counting into it when replayed later.)"""
-    counts: Counter = Counter()
-    direct = wp.launch
-
-    def launch(kernel, *args, **kwargs):
-        if not kwargs.get("record_cmd", False):
-            counts[kernel_name(kernel)] += 1
-        return direct(kernel, *args, **kwargs)
-
-    _LAUNCH_COUNTERS.append(counts)
-    wp.launch = launch
-    try:
-        yield counts
-    finally:
-        wp.launch = direct
-        _LAUNCH_COUNTERS.remove(counts)
-
-
-def launches_by_term(counts: Counter) -> dict[str, int]:
-    """Launches summed by kernel file (one file per term: ``bending``, ``elastic``, ``optics``…)."""
-    out: Counter = Counter()
-    for name, n in counts.items():
-        out[name.split(".", 1)[0]] += n
-    return dict(sorted(out.items()))

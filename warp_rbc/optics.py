@@ -1,4 +1,4 @@
-"""The optical term: the radiation stress of the beams on the cell's current surface.
+"""The ray tracer: the radiation stress of the beams on the cell's current surface.
 
 Host side of ``kernels/optics.py``: keeps a ``wp.Mesh`` BVH over the current vertex positions
 (refitted, not rebuilt, when only positions change), the rays of the beams on the device, and
@@ -16,9 +16,8 @@ import warp as wp
 
 from .beams import RaySet, rays_of_beams
 from .geometry import face_normals_areas, is_convex, mean_edge_length_um, vertex_normals_areas, volume_centroid_um
-from .kernels import loads as kernels_loads
 from .kernels import optics as kern
-from .model import Term, launch_cmd
+from .launches import launch
 from .runtime import init_warp
 
 PN_PER_MW = kern.PN_PER_MW
@@ -109,7 +108,7 @@ class OpticalTracer:
         o = wp.array(np.asarray(origins_um, dtype=np.float32), dtype=wp.vec3, device=dev)
         d = wp.array(np.asarray(directions, dtype=np.float32), dtype=wp.vec3, device=dev)
         reach = float(4.0 * (np.abs(origins_um).max() + np.abs(self._points.numpy()).max() + 1.0))
-        wp.launch(kern.first_hits, dim=n, inputs=[self._mesh.id, o, d, reach], outputs=[face, dist], device=dev)
+        launch(kern.first_hits, n, [self._mesh.id, o, d, reach], dev, outputs=[face, dist])
         return face.numpy(), dist.numpy().astype(np.float64)
 
     def trace(self, vertices_um=None) -> OpticalForces:
@@ -129,20 +128,20 @@ class OpticalTracer:
         self.convex = is_convex(v, self.faces)
         n = len(self._rays)
         if n:
-            wp.launch(
+            launch(
                 kern.trace_rays,
-                dim=n,
-                inputs=[
+                n,
+                [
                     self._mesh.id, self._indices, self._ray_origin, self._ray_dir, self._ray_efield,
                     self._ray_power, self.n_medium, self.n_cell, self.max_events, self.min_power_fraction,
                     self.offset_um, self._max_t_um, wp.vec3(*volume_center.astype(np.float32)),
                     int(self.convex),
                 ],
+                self.device,
                 outputs=[
                     self._vertex_force, self._face_force, self._ray_force, self._ray_torque,
                     self._ray_out, self._ray_dropped, self._ray_events,
                 ],
-                device=self.device,
             )
         vf = self._vertex_force.numpy().astype(np.float64)
         ff = self._face_force.numpy().astype(np.float64)
@@ -180,48 +179,3 @@ def dark_forces(vertices_um: np.ndarray, faces: np.ndarray) -> OpticalForces:
 
 def _reach(v: np.ndarray, center: np.ndarray) -> float:
     return float(np.linalg.norm(v - center, axis=1).max())
-
-
-class OpticalTerm(Term):
-    """The optical force as a membrane force term: vertex forces from the last trace, held as a
-    dead load between retraces (``retrace`` recomputes them on the current shape, BVH refitted)."""
-
-    name = "optical"
-
-    def __init__(self, model, scene, device: str = "cpu"):
-        super().__init__(model)
-        self.tracer = OpticalTracer(model.rest_vertices_um, model.faces_np, scene.beams,
-                                    scene.medium.refractive_index, scene.cell.refractive_index, scene.optics,
-                                    device=device)
-        self.forces = wp.zeros(model.n_vertices, dtype=model.vec3, device=model.device)
-        self.last: OpticalForces | None = None
-        self.retraces = 0
-        self.trace_time_s = 0.0
-
-    @property
-    def dark(self) -> bool:
-        """True when every beam has power 0 (the light is off): nothing to trace."""
-        return all(b.power_mW == 0 for b in self.tracer.beams)
-
-    def retrace(self, vertices_um) -> OpticalForces:
-        if self.dark:
-            self.forces.zero_()
-            self.last = dark_forces(np.asarray(vertices_um, dtype=np.float64), self.model.faces_np)
-            return self.last
-        self.last = self.tracer.trace(vertices_um)
-        self.forces.assign(self.last.vertex_force_pN.astype(self.model.np_dtype))
-        self.retraces += 1
-        self.trace_time_s += self.last.wall_time_s
-        return self.last
-
-    def set_beams(self, beams) -> None:
-        self.tracer.set_beams(beams)
-
-    def _record(self, state):
-        m = self.model
-        return [launch_cmd(kernels_loads.add_forces, m.n_vertices, [self.forces, state.f], m.device)]
-
-    def describe(self) -> dict:
-        rays = len(self.tracer.rays) if self.tracer.rays is not None else 0
-        return {"name": self.name, "beams": len(self.tracer.beams), "rays": rays,
-                "max_events": self.tracer.max_events, "retraces": self.retraces}

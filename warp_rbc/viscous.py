@@ -1,5 +1,5 @@
 """Physical dissipation, taken implicitly: Kelvin–Voigt membrane viscosity and the drag of the
-fluids (PHYSICS.md §6).
+fluids (docs/physics.md §6).
 
 Viscous force f_v = −τ K₀ v − Γ v, with
 - τ = η_m/μ the retardation time (η_m = ``membrane.viscosity_pN_s_per_um``, μ = Eh/(2(1+ν))) and
@@ -28,10 +28,12 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from .bending import BendingTerm
+from .constraints import RigidMotionConstraint
 from .elastic import LocalAreaTerm, MembraneTerm, SpringTerm
-from .errors import SceneError
-from .integrate import AUTO_SAFETY, Solver, largest_eigenvalue
-from .model import Model, State, stiffness_times
+from .integrate import Solver, choose_dt, largest_eigenvalue
+from .model import Model, State
+from .term import stiffness_times
+from .volume import VolumeConstraint
 
 #: time steps per retardation time τ when dt is "auto" (forward Euler on e^(−t/τ): −1 % in τ)
 STEPS_PER_RETARDATION = 50
@@ -83,7 +85,7 @@ def sparse_stiffness(model: Model, terms, positions_um: np.ndarray | None = None
     are perturbed together (one colour), 6 × (number of colours) force evaluations in all."""
     x0 = model.rest_vertices_um if positions_um is None else np.asarray(positions_um, dtype=np.float64)
     n = model.n_vertices
-    e = model.edges_np
+    e = model.edges
     adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     ring = ((adj + adj.T + sp.identity(n)) > 0).astype(np.float64).tocsr()
     pattern = ((ring @ ring) > 0).astype(np.float64).tocsr()
@@ -130,54 +132,50 @@ def free_coordinates(model: Model) -> sp.csr_matrix:
 
 class ViscousSolver(Solver):
     """The implicit viscous step of the module docstring. ``integrator``: ``"damped"`` (numerical
-    mass) or ``"overdamped"`` (M = 0). ``volume``: the VolumeConstraint whose multiplier the
-    step computes (its own force projection is then off)."""
+    mass) or ``"overdamped"`` (M = 0). Of ``constraints``, the step enforces the volume
+    constraint itself (its multiplier is the pressure of the solve) and applies the rigid-motion
+    removal again after the solve; the trap spring is the Control's."""
 
     physical_time = True
 
-    def __init__(self, model: Model, terms, integrator: str, dt_s: float | str, source: str = "<scene>",
-                 mass_scale: float = 1.0, volume=None, check_limit: bool = True):
+    def __init__(self, model: Model, terms, constraints, integrator: str, dt_s: float | str,
+                 source: str = "<scene>", mass_scale: float = 1.0, check_limit: bool = True):
         self.name = integrator
         self.tau_s = retardation_time_s(model)
-        self.volume = volume
-        if volume is not None:
-            volume.implicit = True
+        self.volume = next((c for c in constraints if isinstance(c, VolumeConstraint)), None)
+        #: constraints whose velocity projection follows the solve (the rigid-motion removal of "free")
+        self._post = [c for c in constraints if isinstance(c, RigidMotionConstraint)]
         n = model.n_vertices
         self.T = free_coordinates(model)
         mirrored = [t for t in terms if isinstance(t, MIRRORED_TERMS)]
         self.K0 = sparse_stiffness(model, mirrored) if self.tau_s > 0 else sp.csr_matrix((3 * n, 3 * n))
-        area = model.vertex_area0_np
+        area = model.vertex_area0_um2
         w = area / area.sum()
         per = 1.5e-3 * area / model.equivalent_radius_um  # γ_i per mPa·s (pN·s/µm)
         self.drag_medium_pN_s_per_um = float(per.sum() * model.medium_viscosity_mPa_s)
         self.drag_cytosol_pN_s_per_um = float(per.sum() * model.cell_viscosity_mPa_s)
         gamma = np.repeat(per * (model.medium_viscosity_mPa_s + model.cell_viscosity_mPa_s), 3)
-        self.mass = np.repeat(model.mass_np * float(mass_scale), 3) if integrator == "damped" else np.zeros(3 * n)
+        self.mass = np.repeat(model.mass * float(mass_scale), 3) if integrator == "damped" else np.zeros(3 * n)
         self.mass_scale = float(mass_scale) if integrator == "damped" else 0.0
         self.C = (self.tau_s * self.K0 + sp.diags(gamma)).tocsr()
         self.U = self.T.T @ sp.csr_matrix(
             (np.tile(w, 3), (np.ravel(3 * np.arange(n)[None, :] + np.arange(3)[:, None]), np.repeat(np.arange(3), n))),
             shape=(3 * n, 3)).toarray()
         self.trap_stiffness_pN_per_um = np.zeros((3, 3))
-        self.trap_center_um: np.ndarray | None = None
+        self._trap_revision = 0
         self._w = w
-        #: constraints whose velocity projection follows the solve (the rigid-motion removal of "free")
-        self.post_constraints: list = []
-        self._terms = list(terms)
+        self._terms = [t for t in terms if t.has_stiffness]
         self._dt = None
         self._factor(None)
-        limit = self._stability_limit(model)
-        if dt_s == "auto":
-            dt = AUTO_SAFETY * limit
-            if self.tau_s > 0:
-                dt = min(dt, self.tau_s / STEPS_PER_RETARDATION)
-        else:
-            dt = float(dt_s)
-            if check_limit and dt > limit:
-                raise SceneError(source, "solver.dt_s", f"{dt:.4g} s is above the stability limit {limit:.4g} s of the "
-                                 f"implicit-viscosity {integrator} step on this mesh", f'dt_s <= {limit:.4g} or "auto"')
+        limit = self._power_limit(model)
+        dt = choose_dt(dt_s, limit, f"implicit-viscosity {integrator} step", source,
+                       cap_s=self.tau_s / STEPS_PER_RETARDATION if self.tau_s > 0 else None, check_limit=check_limit)
         super().__init__(model, dt, limit)
         self._factor(dt)
+
+    def force_constraints(self, constraints: list) -> list:
+        """All but the volume constraint, whose multiplier the solve computes."""
+        return [c for c in constraints if c is not self.volume]
 
     # ---- the linear algebra
     def _factor(self, dt: float | None) -> None:
@@ -203,7 +201,7 @@ class ViscousSolver(Solver):
         y = self._lu.solve(b)
         return y - self._Z @ (self._Y @ (self._S @ (self.U.T @ y)))
 
-    def _stability_limit(self, model: Model, iterations: int = 60) -> float:
+    def _power_limit(self, model: Model, iterations: int = 60) -> float:
         """2/λ_max of A⁻¹K (massless A, K the tangent stiffness of all terms on the rest shape),
         by power iteration on finite-difference products K·u: the explicit forces' limit."""
         x0 = model.rest_vertices_um
@@ -218,22 +216,31 @@ class ViscousSolver(Solver):
         return 2.0 / max(lam, 1e-300)
 
     # ---- the floating trap
-    def set_trap(self, stiffness_pN_per_um: np.ndarray) -> None:
-        self.trap_stiffness_pN_per_um = np.asarray(stiffness_pN_per_um, dtype=np.float64)
-        self._update_rank3()
+    def _follow_trap(self, control) -> None:
+        """Take the Control's trap stiffness when it was set anew (the rank-3 update)."""
+        if control is not None and control.trap_revision != self._trap_revision:
+            self._trap_revision = control.trap_revision
+            if not np.array_equal(control.trap_stiffness_pN_per_um, self.trap_stiffness_pN_per_um):
+                self.trap_stiffness_pN_per_um = np.array(control.trap_stiffness_pN_per_um, dtype=np.float64)
+                self._update_rank3()
 
     def centroid_um(self, x: np.ndarray) -> np.ndarray:
         """Area-weighted vertex centroid x̄ (µm): the translation the trap spring acts on."""
         return self._w @ x
 
     # ---- a step
-    def step(self, state: State) -> None:
+    def step(self, state: State, control=None, dt: float | None = None) -> None:
         m = self.model
+        if dt is not None and dt != self.dt0_s:
+            self.dt0_s = float(dt)
+            self._factor(self.dt0_s)
         dt = self.dt0_s
+        self._follow_trap(control)
         f = state.forces_pN()
         x = state.vertices_um()
-        if self.trap_center_um is not None:
-            f = f - self._w[:, None] * (self.trap_stiffness_pN_per_um @ (self.centroid_um(x) - self.trap_center_um))
+        center = control.trap_center_um if control is not None else None
+        if center is not None:
+            f = f - self._w[:, None] * (self.trap_stiffness_pN_per_um @ (self.centroid_um(x) - center))
         rhs = f.ravel()
         if self.mass_scale > 0:
             rhs = rhs + self.mass / dt * state.v.numpy().astype(np.float64).ravel()
@@ -252,13 +259,11 @@ class ViscousSolver(Solver):
         state.f.assign(f.astype(m.np_dtype))
         v = (self.T @ v_r).reshape(-1, 3)
         state.v.assign(v.astype(m.np_dtype))
-        if self.post_constraints:
-            for c in self.post_constraints:
+        if self._post:
+            for c in self._post:
                 c.project_force(state)
             v = state.v.numpy().astype(np.float64)
         state.set_positions(x + dt * v)
-        state.step += 1
-        state.time_s += dt
 
     def describe(self) -> dict:
         return {"name": self.name, "dt_s": self.dt0_s, "stability_limit_s": self.limit_s,

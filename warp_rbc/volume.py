@@ -1,6 +1,6 @@
 """Enclosed volume (kernels in ``warp_rbc.kernels.volume``): ``conserved``, ``penalty``, ``free``.
 
-``conserved`` (incompressible interior, PHYSICS.md §5): a constraint. Before integration the
+``conserved`` (incompressible interior, docs/physics.md §5): a constraint. Before integration the
 force gets the Lagrange multiplier p g (g = ∂V/∂x, p = −(g·M⁻¹f)/(g·M⁻¹g), the interior pressure
 in Pa) so that the accelerations keep the volume; after integration one Newton step along M⁻¹g
 puts the volume back on V0 (accumulated in float64) and the velocity component along g is
@@ -18,7 +18,9 @@ import warp as wp
 
 from .constraints import Constraint
 from .kernels import volume as K
-from .model import Model, State, Term, launch_cmd
+from .launches import launch, launch_cmd
+from .model import Model, State
+from .term import Term
 
 
 class _VolumeScratch:
@@ -31,23 +33,21 @@ class _VolumeScratch:
 def volume_um3(model: Model, x) -> float:
     """Enclosed volume (µm³) of positions ``x`` (a Warp array), summed in float64."""
     s = _VolumeScratch(model)
-    wp.launch(K.volume_gradient, model.n_faces, inputs=[x, model.faces, s.sums, s.grad], device=model.device)
+    launch(K.volume_gradient, model.n_faces, [x, model.arrays.faces, s.sums, s.grad], model.device)
     return float(s.sums.numpy()[K.VOLUME])
 
 
 class VolumeConstraint(Constraint):
-    """Holds the enclosed volume at V0 (the rest volume) to float64 round-off each step."""
+    """Holds the enclosed volume at V0 (the rest volume) to float64 round-off each step.
+    ``kinematic``: the run's other constraints; the gradient is restricted to the directions they
+    allow (the poles slide on their axes), so that the multiplier and the volume step keep to them."""
 
     name = "volume-conserved"
 
-    def __init__(self, model: Model):
+    def __init__(self, model: Model, kinematic: list[Constraint] = ()):
         super().__init__(model)
         self._scratch: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-        #: True when an implicit solver computes the multiplier itself (warp_rbc.viscous): no force projection
-        self.implicit = False
-        #: the other constraints: the gradient is restricted to the directions they allow (the poles
-        #: slide on their axes), so that the multiplier and the volume step keep to them too
-        self.others: list[Constraint] = []
+        self.kinematic = list(kinematic)
 
     def _s(self, state) -> _VolumeScratch:
         s = self._scratch.get(state)
@@ -63,28 +63,26 @@ class VolumeConstraint(Constraint):
         m = self.model
         s.sums.zero_()
         s.grad.zero_()
-        wp.launch(K.volume_gradient, m.n_faces, inputs=[state.x, m.faces, s.sums, s.grad], device=m.device)
+        launch(K.volume_gradient, m.n_faces, [state.x, m.arrays.faces, s.sums, s.grad], m.device)
         for call in self._restrict(s):
             call()
 
     def _restrict(self, s: _VolumeScratch) -> list:
-        return [cmd for c in self.others for cmd in c.restrict_cmds(s.grad)]
+        return [cmd for c in self.kinematic for cmd in c.restrict_cmds(s.grad)]
 
     def _record(self, state, which):
         m, s = self.model, self._s(state)
         n = m.n_vertices
         if which == "force":
-            if self.implicit:
-                return []
             # the gradient is the one evaluated after the previous step (or by refresh)
             return [s.sums.zero_,
-                    launch_cmd(K.constraint_dots, n, [s.grad, m.inv_mass, state.f, state.v, s.sums], m.device),
+                    launch_cmd(K.constraint_dots, n, [s.grad, m.arrays.inv_mass, state.f, state.v, s.sums], m.device),
                     launch_cmd(K.project_force, n, [s.grad, s.sums, state.f, s.pressure], m.device)]
         return [s.sums.zero_, s.grad.zero_,
-                launch_cmd(K.volume_gradient, m.n_faces, [state.x, m.faces, s.sums, s.grad], m.device),
+                launch_cmd(K.volume_gradient, m.n_faces, [state.x, m.arrays.faces, s.sums, s.grad], m.device),
                 *self._restrict(s),
-                launch_cmd(K.constraint_dots, n, [s.grad, m.inv_mass, state.f, state.v, s.sums], m.device),
-                launch_cmd(K.correct_volume, n, [s.grad, m.inv_mass, s.sums, wp.float64(m.volume0_um3), state.x,
+                launch_cmd(K.constraint_dots, n, [s.grad, m.arrays.inv_mass, state.f, state.v, s.sums], m.device),
+                launch_cmd(K.correct_volume, n, [s.grad, m.arrays.inv_mass, s.sums, wp.float64(m.volume0_um3), state.x,
                                                  state.v], m.device)]
 
     def pressure_Pa(self, state: State) -> float:
@@ -121,7 +119,7 @@ class VolumePenaltyTerm(Term):
     def _record(self, state):
         m, s = self.model, self._s(state)
         return [s.sums.zero_, s.grad.zero_,
-                launch_cmd(K.volume_gradient, m.n_faces, [state.x, m.faces, s.sums, s.grad], m.device),
+                launch_cmd(K.volume_gradient, m.n_faces, [state.x, m.arrays.faces, s.sums, s.grad], m.device),
                 launch_cmd(K.volume_penalty_force, m.n_vertices, [s.grad, s.sums, wp.float64(m.volume0_um3),
                                                                   wp.float64(self.bulk_modulus_Pa), state.f,
                                                                   s.pressure], m.device)]
@@ -138,18 +136,11 @@ class VolumePenaltyTerm(Term):
         return {"name": self.name, "bulk_modulus_Pa": self.bulk_modulus_Pa}
 
 
-def build_volume(model: Model) -> tuple[list[Term], list[Constraint]]:
-    """(terms, constraints) for the ``[volume]`` table."""
+def build_volume(model: Model, kinematic: list[Constraint] = ()) -> tuple[list[Term], list[Constraint]]:
+    """(terms, constraints) for the ``[volume]`` table; ``kinematic``: the run's other constraints."""
     mode = model.volume.mode
     if mode == "conserved":
-        return [], [VolumeConstraint(model)]
+        return [], [VolumeConstraint(model, kinematic)]
     if mode == "penalty":
         return [VolumePenaltyTerm(model, model.volume.bulk_modulus_Pa)], []
     return [], []
-
-
-def enclosed_volume_um3(vertices_um: np.ndarray, faces: np.ndarray) -> float:
-    """Host-side float64 volume (µm³) of a vertex array."""
-    from .geometry import signed_volume_um3
-
-    return signed_volume_um3(vertices_um, faces)

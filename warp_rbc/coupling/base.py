@@ -1,0 +1,262 @@
+"""The relax loop every coupling shares, and the Coupling base class.
+
+One step = zero ``state.f`` → every term's ``apply`` → the force projections of the constraints
+the solver leaves to the loop → ``solver.step(state, control, dt)`` → ``state.step`` and
+``state.time_s`` advanced → every constraint's state projection. Every ``check_every`` steps the
+loop checks the health of the state (NaN, inverted triangles, runaway energy: InstabilityError),
+the residual and the change of the shape, records a history row, and asks the coupling's
+``retrace`` hook whether it renewed a load (docs/physics.md §10).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .. import measures
+from ..errors import InstabilityError
+from ..kernels import integrate as KI
+from ..launches import launch
+from ..model import Model, State
+from ..timeline import Schedule
+from ..volume import VolumeConstraint, VolumePenaltyTerm
+
+#: a run stops as unstable when the elastic energy exceeds this × Eh × A0 (≈ 100 % strain everywhere)
+ENERGY_RUNAWAY_FACTOR = 1.0
+#: steps between checks of health, residual and shape
+CHECK_EVERY = 20
+#: a recovery is fitted once its excursion is below this fraction of the initial one: large
+#: excursions recover faster or slower than τ where the membrane and bending are nonlinear
+RECOVERY_FIT_FRACTION = float(np.exp(-2.0))
+
+
+@dataclass
+class RelaxInfo:
+    converged: bool
+    steps: int
+    residual: float
+    shape_change: float
+    wall_time_s: float
+
+
+class Stepper:
+    """The step and the relax loop over a model's terms, constraints and solver; ``control``
+    holds the time-varying inputs the solver reads (None: none)."""
+
+    def __init__(self, model: Model, terms: list, constraints: list, solver, control=None,
+                 check_every: int = CHECK_EVERY):
+        self.model = model
+        self.terms = terms
+        self.constraints = constraints
+        self.solver = solver
+        self.control = control
+        self.check_every = int(check_every)
+        self._force_constraints = solver.force_constraints(constraints) if solver is not None else list(constraints)
+        self._health = wp.zeros(2, dtype=wp.int32, device=model.device)
+        self._ke = wp.zeros(1, dtype=wp.float64, device=model.device)
+
+    def assemble(self, state: State) -> None:
+        state.f.zero_()
+        for t in self.terms:
+            t.apply(state)
+        for c in self._force_constraints:
+            c.project_force(state)
+
+    def step(self, state: State) -> None:
+        self.assemble(state)
+        solver = self.solver
+        dt = solver.dt0_s
+        solver.step(state, self.control, dt)
+        state.step += 1
+        if solver.physical_time:
+            state.time_s += dt
+        for c in self.constraints:
+            c.project_state(state)
+
+    def update_terms(self) -> None:
+        """Hand the Control to every term (after a schedule changed it)."""
+        for t in self.terms:
+            t.update(self.control)
+
+    # ---- measures of a state
+    def residual(self, state: State) -> float:
+        return measures.force_residual(state.forces_pN(), self.model.membrane.Eh_uN_per_m, self.model.mean_edge_um)
+
+    def elastic_energy(self, state: State) -> float:
+        """Σ of the conservative terms' energies (pN·µm)."""
+        return float(sum(e for e in (t.energy(state) for t in self.terms) if e is not None))
+
+    def kinetic_energy(self, state: State) -> float:
+        self._ke.zero_()
+        launch(KI.kinetic_energy, self.model.n_vertices, [state.v, self.model.arrays.mass, self._ke], self.model.device)
+        return float(self._ke.numpy()[0])
+
+    def pressure_Pa(self, state: State) -> float | None:
+        for c in self.constraints:
+            if isinstance(c, VolumeConstraint):
+                return c.pressure_Pa(state)
+        for t in self.terms:
+            if isinstance(t, VolumePenaltyTerm):
+                return t.pressure_Pa(state)
+        return None
+
+    def check_health(self, state: State) -> float:
+        """Raise InstabilityError on NaN, inverted triangles or runaway energy; returns the energy."""
+        m = self.model
+        t_s = state.time_s if self.solver.physical_time else None
+        self._health.zero_()
+        launch(KI.face_health, m.n_faces, [state.x, m.arrays.faces, m.arrays.face_rest_normal, self._health], m.device)
+        inverted, nonfinite = (int(c) for c in self._health.numpy())
+        if nonfinite:
+            raise InstabilityError(state.step, t_s, f"non-finite positions (NaN or inf) on {nonfinite} faces")
+        if inverted:
+            raise InstabilityError(state.step, t_s, f"{inverted} inverted triangles")
+        energy = self.elastic_energy(state)
+        cap = ENERGY_RUNAWAY_FACTOR * m.membrane.Eh_uN_per_m * m.area0_um2
+        if not np.isfinite(energy) or energy > cap:
+            raise InstabilityError(state.step, t_s, f"runaway elastic energy {energy:.4g} pN·µm "
+                                                    f"(> {cap:.4g} = Eh × rest area)")
+        return energy
+
+    def relax(self, state: State, max_steps: int, force_tolerance: float, shape_tolerance: float,
+              on_check=None, retrace=None, chunk=None) -> RelaxInfo:
+        """Step until residual < force_tolerance and the relative change of the vertex extents
+        between checks < shape_tolerance (checked every ``check_every`` steps), or max_steps.
+        ``retrace(state, x, settled)``, when given, is asked at every check whether it renewed a
+        load (the optics): a run that would have settled goes on while it says so. ``chunk(state)``,
+        when given, caps the steps to the next check (a schedule's next event)."""
+        t0 = time.perf_counter()
+        for c in self.constraints:
+            c.refresh(state)
+        prev = measures.vertex_extents_um(state.vertices_um())
+        done, res, change, converged = 0, float("inf"), float("inf"), False
+        while done < max_steps:
+            n = min(self.check_every, max_steps - done)
+            if chunk is not None:
+                n = max(1, min(n, chunk(state)))
+            for _ in range(n):
+                self.step(state)
+            done += n
+            energy = self.check_health(state)
+            x = state.vertices_um()
+            res = self.residual(state)
+            ext = measures.vertex_extents_um(x)
+            change = float(np.max(np.abs(ext - prev)) / np.max(ext))
+            prev = ext
+            if on_check is not None:
+                on_check(state, res, energy, x)
+            settled = res < force_tolerance and change < shape_tolerance
+            if retrace is not None and retrace(state, x, settled):
+                continue
+            if settled:
+                converged = True
+                break
+        return RelaxInfo(converged, done, res, change, time.perf_counter() - t0)
+
+
+class Coupling:
+    """How the light (or the loads alone) and the membrane are coupled: one class per
+    ``solver.mode`` (warp_rbc.coupling.COUPLINGS). ``run()`` brings ``sim.state`` to its end and
+    returns a RelaxInfo; ``summary()`` gives the keys this coupling owns in summary.json;
+    ``finish(summary, history, out_dir)`` analyses the history (the recovery after the last load).
+
+    Class attributes: ``traces_in_step`` — the optical term is one of the forces the solver
+    integrates; ``integrates`` — the coupling steps a solver at all."""
+
+    name = "coupling"
+    traces_in_step = True
+    integrates = True
+
+    def __init__(self, sim):
+        self.sim = sim
+        #: the scene's schedules (beams, loads), written into the Control; None: nothing scheduled
+        self.schedule = Schedule.of_scene(sim.scene)
+
+    @property
+    def check_every(self) -> int:
+        return CHECK_EVERY
+
+    def run(self) -> RelaxInfo:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def summary(self) -> dict:
+        return {}
+
+    # ---- the schedule
+    def schedule_time_s(self, state) -> float:
+        """The state's time nudged past round-off, so that a knot reached by stepping counts as passed."""
+        return state.time_s + 1e-6 * self.sim.solver.dt0_s
+
+    def follow_schedule(self, state) -> bool:
+        """Write the schedule's values at the state's time into the Control and hand them to the
+        terms; True when they changed."""
+        changed, reshaped = self.schedule.apply(self.sim.control, self.schedule_time_s(state))
+        if changed:
+            self.sim.stepper.update_terms()
+            self.on_schedule_change(state, reshaped)
+        return changed
+
+    def on_schedule_change(self, state, reshaped: bool) -> None:
+        """Called when the schedule changed the Control (``reshaped``: the beams' separation or power)."""
+
+    def schedule_chunk(self, state) -> int:
+        """Steps to the next knot of the schedule (at most a check interval): knots fall on steps."""
+        t_next = self.schedule.next_knot_s(self.schedule_time_s(state))
+        if t_next is None:
+            return self.sim.stepper.check_every
+        return int(np.ceil((t_next - state.time_s) / self.sim.solver.dt0_s - 1e-6))
+
+    def scheduled_check(self, state, x: np.ndarray, changed: bool) -> bool:
+        """At a check after the schedule was followed: a row for a change; True while the schedule
+        still has points ahead (the run may not settle before its last one)."""
+        if changed:
+            stepper = self.sim.stepper
+            self.sim.record(x, stepper.residual(state), stepper.elastic_energy(state), force=True)
+        return self.schedule_time_s(state) < self.schedule.end_s
+
+    def finish(self, summary: dict, history: dict, out_dir) -> None:
+        """After the light and every scheduled load are gone for good: the single-exponential
+        recovery of the major axis, fitted where its excursion has fallen below
+        RECOVERY_FIT_FRACTION of the initial one (the linear regime), into
+        ``summary["relaxation"]``, and relaxation.png."""
+        t_off = self.schedule.released_s() if self.schedule is not None else None
+        if t_off is None:
+            return
+        from ..analysis import fit_relaxation, relaxation_figure
+
+        try:
+            fit = fit_relaxation(history["time_s"], history["major_axis_um"], t0_s=t_off, column="major_axis_um",
+                                 below_fraction=RECOVERY_FIT_FRACTION)
+        except ValueError as exc:
+            summary["relaxation"] = {"error": str(exc), "t0_s": t_off}
+            return
+        summary["relaxation"] = fit.to_dict()
+        if out_dir is not None and self.sim.scene.output.plots:
+            events = sorted({float(t) for k in self.schedule.parts for t in k.times_s[1:]})
+            relaxation_figure(history["time_s"], history["major_axis_um"], fit, out_dir / "relaxation.png",
+                              title=self.sim.scene.title, events_s=np.array(events))
+
+    # ---- shared pieces
+    def retrace(self, x: np.ndarray) -> None:
+        """Retrace the light on ``x``."""
+        self.sim.optics.retrace(x)
+
+    def relax(self, max_steps: int | None = None, retrace=None, chunk=None) -> RelaxInfo:
+        """Relax ``sim.state`` within the scene's step (and, in physical time, duration) budget,
+        recording a history row at the start and at each check."""
+        sim = self.sim
+        sv, stepper, state = sim.scene.solver, sim.stepper, sim.state
+        stepper.assemble(state)
+        sim.record(state.vertices_um(), stepper.residual(state), stepper.elastic_energy(state), force=True)
+
+        def on_check(st, res, energy, x):
+            sim.record(x, res, energy)
+
+        budget = sv.max_steps - state.step if max_steps is None else min(max_steps, sv.max_steps - state.step)
+        if sv.duration_s > 0 and sim.physical_time:  # a time-resolved study of a set length
+            budget = min(budget, max(0, int(round((sv.duration_s - state.time_s) / sim.solver.dt0_s))))
+        return stepper.relax(state, budget, sv.force_tolerance, sv.shape_tolerance, on_check=on_check,
+                             retrace=retrace, chunk=chunk)

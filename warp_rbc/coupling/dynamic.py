@@ -1,0 +1,83 @@
+"""``dynamic``: time-stepping with the traction recomputed on the moving mesh (docs/physics.md
+§10). Retraced every ``retrace_every`` steps (or when a vertex moved
+``retrace_displacement_fraction`` of an edge), and before settling whenever the shape moved
+since the last trace. A schedule (``[[trap.timeline]]``, ``[[loads.timeline]]``) writes the beams
+and load scales into the Control step-exactly (its knots fall on step boundaries), and the run
+does not settle before its last point; a floating cell (warp_rbc.coupling.trap) settles only when
+the net optical force is below ``solver.net_force_tolerance`` × n_medium ΣP/c. After the light
+goes off for good, the recovery is fitted (warp_rbc.analysis) into ``summary["relaxation"]``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import CHECK_EVERY, Coupling, RelaxInfo
+from .trap import FloatingTrap
+
+
+class DynamicCoupling(Coupling):
+    name = "dynamic"
+
+    def __init__(self, sim):
+        super().__init__(sim)
+        self.trap = FloatingTrap(sim.model, sim.optics, sim.control) if sim.scene.constraints.mode == "trap" else None
+        self._last_x: np.ndarray | None = None
+        self._last_step = 0
+
+    @property
+    def check_every(self) -> int:
+        return min(CHECK_EVERY, self.sim.scene.solver.retrace_every)
+
+    def run(self) -> RelaxInfo:
+        sim = self.sim
+        followed = self.schedule is not None and self.follow_schedule(sim.state)
+        if self.trap is not None and not followed:
+            self.trap.measure(sim.model.rest_vertices_um)
+        # the load of the shape it starts from (the rest shape, or a warm start's)
+        self.retrace(sim.state.vertices_um())
+        self._last_x, self._last_step = sim.state.vertices_um(), sim.state.step
+        chunk = self.schedule_chunk if self.schedule is not None else None
+        return self.relax(retrace=self._retrace_policy, chunk=chunk)
+
+    def retrace(self, x: np.ndarray) -> None:
+        """Retrace on ``x``; a floating cell's trap spring restarts from there."""
+        super().retrace(x)
+        if self.trap is not None:
+            self.trap.recenter(x)
+
+    def on_schedule_change(self, state, reshaped: bool) -> None:
+        """A floating cell's trap stiffness is measured anew when the separation or power changed
+        (a trap that only moves keeps its stiffness)."""
+        if self.trap is not None and reshaped:
+            self.trap.measure(state.vertices_um())
+
+    # ---- the retrace policy, asked at every check
+    def _retrace_policy(self, state, x: np.ndarray, settled: bool) -> bool:
+        sim, sv = self.sim, self.sim.scene.solver
+        changed = self.schedule is not None and self.follow_schedule(state)
+        d = x - self._last_x
+        if self.trap is not None:  # the trap spring carries the rigid shift between retraces: shape change only
+            d = d - d.mean(axis=0)
+        moved = float(np.max(np.linalg.norm(d, axis=1)))
+        if changed:
+            due = True
+        elif settled:
+            size = float(np.ptp(sim.model.rest_vertices_um, axis=0).max())
+            due = moved > sv.shape_tolerance * size or (
+                self.trap is not None and sim.optics.net_force_rel(sim.scene.medium.refractive_index)
+                > sv.net_force_tolerance)
+        elif sv.retrace_displacement_fraction > 0:
+            due = moved > sv.retrace_displacement_fraction * sim.model.mean_edge_um
+        else:
+            due = state.step - self._last_step >= sv.retrace_every
+        if due:
+            self.retrace(x)
+            self._last_x, self._last_step = x, state.step
+        ahead = self.schedule is not None and self.scheduled_check(state, x, changed)
+        return due or ahead
+
+    # ---- outputs
+    def summary(self) -> dict:
+        if self.trap is None:
+            return {}
+        return {"trap": self.trap.summary(self.sim.state.vertices_um(), self.sim.scene.medium.refractive_index)}
