@@ -122,3 +122,24 @@ def relaxation_figure(t_s, y, fit: RelaxationFit, path: str | Path, ylabel: str 
     out = atomic_write(Path(path), lambda p: fig.savefig(p, format="png", dpi=110))
     plt.close(fig)
     return out
+
+
+#: a recovery is fitted once its excursion is below this fraction of the initial one: large
+#: excursions recover faster or slower than τ where the membrane and bending are nonlinear
+RECOVERY_FIT_FRACTION = float(np.exp(-2.0))
+
+
+def recovery_analysis(history: dict, t0_s: float, figure_path=None, title: str = "", events_s=()) -> dict:
+    """The recovery after the last load went at ``t0_s``: the single-exponential fit of the major
+    axis where its excursion has fallen below RECOVERY_FIT_FRACTION of the initial one (the linear
+    regime), as a dict for summary.json (``{"error", "t0_s"}`` when it cannot be fitted); the
+    figure when ``figure_path`` is given."""
+    try:
+        fit = fit_relaxation(history["time_s"], history["major_axis_um"], t0_s=t0_s, column="major_axis_um",
+                             below_fraction=RECOVERY_FIT_FRACTION)
+    except ValueError as exc:
+        return {"error": str(exc), "t0_s": t0_s}
+    if figure_path is not None:
+        relaxation_figure(history["time_s"], history["major_axis_um"], fit, figure_path, title=title,
+                          events_s=np.asarray(events_s))
+    return fit.to_dict()

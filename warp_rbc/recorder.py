@@ -12,8 +12,11 @@ from . import measures
 from .io import atomic_write_csv
 from .progress import Progress
 
+#: ``mode_amplitude``: the shape's displacement from rest projected on its displacement at the
+#: last change of the Control (1 at the change, 0 at rest; NaN before any change), see
+#: :meth:`warp_rbc.coupling.base.Coupling.mode_amplitude`
 HISTORY_COLUMNS = ["step", "time_s", "major_axis_um", "minor_axis_um", "z_extent_um", "volume_um3", "residual",
-                   "retraces", "pressure_Pa", "elastic_energy_pN_um"]
+                   "retraces", "pressure_Pa", "elastic_energy_pN_um", "mode_amplitude"]
 
 FRAMES_PER_SECOND = 24.0
 
@@ -48,7 +51,7 @@ class Recorder:
         return len(self.history["step"])
 
     def row(self, state, x: np.ndarray, residual: float, energy: float, retraces: int, pressure_Pa,
-            traction_Pa=None, force: bool = False) -> dict | None:
+            traction_Pa=None, force: bool = False, mode_amplitude: float | None = None) -> dict | None:
         """Record the state if ``frame_every`` steps have passed since the last row (or ``force``);
         returns the smooth-fit extents when it recorded."""
         if self._last_step is not None and state.step == self._last_step:
@@ -58,7 +61,7 @@ class Recorder:
         ext = measures.smooth_extents_um(x)
         values = [state.step, state.time_s if self.physical_time else np.nan, ext["major_axis_um"],
                   ext["minor_axis_um"], ext["z_extent_um"], measures.volume_um3(x, self.faces), residual, retraces,
-                  pressure_Pa, energy]
+                  pressure_Pa, energy, mode_amplitude]
         for k, v in zip(HISTORY_COLUMNS, values):
             self.history[k].append(np.nan if v is None else v)
         self._last_step = state.step

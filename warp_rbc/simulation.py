@@ -114,7 +114,8 @@ class Simulation:
         """A history row (and USD frame) of the current state; the smooth-fit extents when recorded."""
         last = self.optics.last if self.optics is not None else None
         return self._rec.row(self.state, x, residual, energy, self.retraces, self.stepper.pressure_Pa(self.state),
-                             last.vertex_traction_Pa if last else None, force=force)
+                             last.vertex_traction_Pa if last else None, force=force,
+                             mode_amplitude=self.coupling.mode_amplitude(x))
 
     # ---- the run
     def run(self, out_dir: str | Path | None = None, quiet: bool = False) -> RunResult:

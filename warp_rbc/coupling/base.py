@@ -28,9 +28,6 @@ from ..volume import VolumeConstraint, VolumePenaltyTerm
 ENERGY_RUNAWAY_FACTOR = 1.0
 #: steps between checks of health, residual and shape
 CHECK_EVERY = 20
-#: a recovery is fitted once its excursion is below this fraction of the initial one: large
-#: excursions recover faster or slower than τ where the membrane and bending are nonlinear
-RECOVERY_FIT_FRACTION = float(np.exp(-2.0))
 
 
 @dataclass
@@ -174,6 +171,23 @@ class Coupling:
         self.sim = sim
         #: the scene's schedules (beams, loads), written into the Control; None: nothing scheduled
         self.schedule = Schedule.of_scene(sim.scene)
+        #: the shape's displacement from rest at the last change of the Control (µm, (V, 3))
+        self._u_change: np.ndarray | None = None
+
+    def _shape_displacement_um(self, x: np.ndarray) -> np.ndarray:
+        """x − rest (µm, (V, 3)); for a floating cell less its mean translation (the shape alone)."""
+        u = x - self.sim.model.rest_vertices_um
+        return u - u.mean(axis=0) if self.sim.scene.constraints.mode == "trap" else u
+
+    def mode_amplitude(self, x: np.ndarray) -> float | None:
+        """(u·u_c)/(u_c·u_c): the displacement u from rest projected on u_c, the displacement at the
+        last change of the Control — 1 at the change, 0 back at rest; None before any change. The
+        amplitude of the mode the change set relaxing, which decays as one exponential when the
+        physics does (a maximum over the surface, like the major axis, need not)."""
+        if self._u_change is None:
+            return None
+        norm2 = float(np.vdot(self._u_change, self._u_change))
+        return float(np.vdot(self._shape_displacement_um(x), self._u_change)) / norm2 if norm2 > 0 else None
 
     @property
     def check_every(self) -> int:
@@ -195,6 +209,7 @@ class Coupling:
         terms; True when they changed."""
         changed, reshaped = self.schedule.apply(self.sim.control, self.schedule_time_s(state))
         if changed:
+            self._u_change = self._shape_displacement_um(state.vertices_um())
             self.sim.stepper.update_terms()
             self.on_schedule_change(state, reshaped)
         return changed
@@ -218,26 +233,17 @@ class Coupling:
         return self.schedule_time_s(state) < self.schedule.end_s
 
     def finish(self, summary: dict, history: dict, out_dir) -> None:
-        """After the light and every scheduled load are gone for good: the single-exponential
-        recovery of the major axis, fitted where its excursion has fallen below
-        RECOVERY_FIT_FRACTION of the initial one (the linear regime), into
-        ``summary["relaxation"]``, and relaxation.png."""
+        """After the light and every scheduled load are gone for good: the recovery analysis of
+        warp_rbc.analysis into ``summary["relaxation"]`` (and relaxation.png)."""
         t_off = self.schedule.released_s() if self.schedule is not None else None
         if t_off is None:
             return
-        from ..analysis import fit_relaxation, relaxation_figure
+        from ..analysis import recovery_analysis
 
-        try:
-            fit = fit_relaxation(history["time_s"], history["major_axis_um"], t0_s=t_off, column="major_axis_um",
-                                 below_fraction=RECOVERY_FIT_FRACTION)
-        except ValueError as exc:
-            summary["relaxation"] = {"error": str(exc), "t0_s": t_off}
-            return
-        summary["relaxation"] = fit.to_dict()
-        if out_dir is not None and self.sim.scene.output.plots:
-            events = sorted({float(t) for k in self.schedule.parts for t in k.times_s[1:]})
-            relaxation_figure(history["time_s"], history["major_axis_um"], fit, out_dir / "relaxation.png",
-                              title=self.sim.scene.title, events_s=np.array(events))
+        events = sorted({float(t) for k in self.schedule.parts for t in k.times_s[1:]})
+        figure = out_dir / "relaxation.png" if out_dir is not None and self.sim.scene.output.plots else None
+        summary["relaxation"] = recovery_analysis(history, t_off, figure, title=self.sim.scene.title,
+                                                  events_s=events)
 
     # ---- shared pieces
     def retrace(self, x: np.ndarray) -> None:
