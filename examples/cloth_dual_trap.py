@@ -27,6 +27,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "scenes" / "dual_trap_dynamic.toml"
+USD_SLOW_MOTION = 1000.0  # the shape settles in ~5 ms: a viewer plays 1 ms of it in 1 s
 
 
 def run(level: int = 3, rays_per_beam: int = 5000, retrace_every: int = 10, max_steps: int = 4000,
@@ -50,8 +51,8 @@ def run(level: int = 3, rays_per_beam: int = 5000, retrace_every: int = 10, max_
     pressure = InteriorPressure(model, bulk_modulus_Pa=bulk_modulus_Pa)
     drag = MediumDrag(model, viscosity_mPa_s=scene.medium.viscosity_mPa_s)
 
-    # explicit step: under the drag's limit 2m/γ and the stiffest mode's 2/ω (a stiffness of
-    # 8 (tri_ka + 3K_bulk·A_v/ρ... ) per vertex bounds it; measured stable at 0.5 of this)
+    # explicit step: half the smaller of the drag's limit 2m/γ and the stiffest mode's 2/ω, with
+    # the stiffness per vertex bounded by 8 K_area (the triangles) + 3 K_bulk A_v/ρ (the pressure)
     m_v = cell.mass_pN_s2_per_um / cell.n_vertices
     gamma_v = drag.gamma_pN_s_per_um / cell.n_vertices
     area_v = 4 * np.pi * scene.cell.radius_um**2 / cell.n_vertices
@@ -62,8 +63,10 @@ def run(level: int = 3, rays_per_beam: int = 5000, retrace_every: int = 10, max_
     center0 = cell.rest_vertices_um.mean(axis=0)
     eh_edge = scene.membrane.Eh_uN_per_m * float(np.mean(np.linalg.norm(
         cell.rest_vertices_um[cell.faces[:, 0]] - cell.rest_vertices_um[cell.faces[:, 1]], axis=1)))
-    rec = CellUsdRecorder(usd_path, cell, beams=scene.beams, scene=scene, slow_motion=1000.0) if usd_path else None
+    rec = CellUsdRecorder(usd_path, cell, beams=scene.beams, scene=scene, slow_motion=USD_SLOW_MOTION) if usd_path else None
     hist = {"t_s": [], "major_axis_um": [], "z_extent_um": [], "residual": [], "volume_change_rel": []}
+    if rec is not None:
+        rec.add(s0, 0.0)
     start = time.perf_counter()
     steady, last_axis, step = False, None, 0
     for step in range(1, max_steps + 1):

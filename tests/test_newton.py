@@ -41,16 +41,26 @@ else:
     assert "pip install 'warp-rbc[newton]'" in out.stdout
 
 
-newton = pytest.importorskip("newton")
-wp = pytest.importorskip("warp")
+try:  # the test above runs without Newton; every other test needs it (the fixture below skips them)
+    import newton
+    import warp as wp
 
-from warp_rbc.geometry import icosphere, signed_volume_um3, volume_centroid_um  # noqa: E402
-from warp_rbc.newton import (  # noqa: E402
-    CellUsdRecorder, InteriorPressure, MediumDrag, RadiationForce, add_cell, cell_measures, cell_vertices,
-    membrane_stiffnesses,
-)
-from warp_rbc.optics import OpticalTracer  # noqa: E402
-from warp_rbc.scene import BeamSpec, OpticsSpec, load_scene  # noqa: E402
+    from warp_rbc.geometry import icosphere, signed_volume_um3, volume_centroid_um
+    from warp_rbc.newton import (
+        CellUsdRecorder, InteriorPressure, MediumDrag, RadiationForce, add_cell, cell_measures, cell_vertices,
+        membrane_stiffnesses,
+    )
+    from warp_rbc.optics import OpticalTracer
+    from warp_rbc.scene import BeamSpec, OpticsSpec, load_scene
+except ImportError:
+    newton = None
+
+
+@pytest.fixture(autouse=True)
+def _needs_newton(request):
+    if request.node.originalname != "test_warp_rbc_imports_without_newton_and_the_plugin_says_how_to_install_it":
+        pytest.importorskip("newton", reason="Newton is not installed: pip install 'warp-rbc[newton]'")
+
 
 N1, N2 = 1.335, 1.378
 
@@ -173,6 +183,25 @@ def test_a_sphere_shape_is_traced_unrotated_with_its_force_at_the_centre():
     assert np.linalg.norm(w[3:]) < 1e-6 * np.linalg.norm(w[:3]) * 2.0  # centre of mass = sphere centre
 
 
+def test_a_trapped_cell_treated_as_rigid_feels_the_net_force_of_its_mesh():
+    from warp_rbc.newton import add_rigid_cell
+
+    scene = load_scene(ROOT / "scenes" / "dual_trap_dynamic.toml", {"cell.mesh_level": 2, "trap.rays_per_beam": 1000})
+    b = newton.ModelBuilder(gravity=(0.0, 0.0, 0.0))
+    body = add_rigid_cell(b, scene, center_um=(0.0, 0.0, 0.3))
+    model = b.finalize(device="cpu")
+    ico = icosphere(scene.cell.radius_um, 2)
+    assert model.body_mass.numpy()[body] == pytest.approx(1e-9 * signed_volume_um3(ico.vertices_um, ico.faces), rel=1e-4)
+    light = RadiationForce.from_scene(model, scene, body=body)
+    state = model.state()
+    light.apply(state)
+    assert np.abs(light.last_points_um - (ico.vertices_um + [0, 0, 0.3])).max() < 1e-5
+    ref = OpticalTracer(light.last_points_um, ico.faces, scene.beams, N1, N2, scene.optics).trace()
+    f = state.body_f.numpy()[body].astype(np.float64)
+    np.testing.assert_allclose(f[:3], ref.vertex_force_pN.sum(axis=0), rtol=0, atol=1e-5 * np.abs(f[:3]).max())
+    assert f[2] < 0  # downstream of both foci the trap pulls the cell back (−z)
+
+
 def test_retrace_policies_and_the_held_load_between_retraces():
     scene, cell, model = _cell_model(level=2, rays=500, extra_particles=0)
     state = model.state()
@@ -241,6 +270,46 @@ def test_membrane_mapping_and_inflation_under_pressure_follow_laplace_law():
     w = r.mean() - np.linalg.norm(cell.rest_vertices_um, axis=1).mean()
     print(f"inflation {w:.5f} µm, Laplace {w_ref:.5f} µm, spread {np.ptp(r):.1e} µm")
     assert w == pytest.approx(w_ref, rel=0.02)
+
+
+def test_newton_triangles_store_the_linear_membrane_energy_of_eh_and_nu():
+    # a volume-conserving stretch u = E x, E = diag(ε, −ε/2, −ε/2): Newton's triangle forces store
+    # W = −½ Σ f·u (central difference, linear part); the linear membrane of Eh, ν stores
+    # ∫ μ ε_s:ε_s + λ/2 (tr ε_s)² dA with ε_s = P E P the surface strain (P the face's tangent
+    # projector), μ = Eh/(2(1+ν)), λ = Eh ν/(1−ν²) — a NumPy sum over the faces
+    from warp_rbc.geometry import face_normals_areas
+
+    scene = load_scene(ROOT / "scenes" / "dual_trap_dynamic.toml", {"cell.mesh_level": 2,
+                                                                     "membrane.bending_modulus_pN_um": 0.0,
+                                                                     "membrane.poisson_ratio": 0.3})
+    b = newton.ModelBuilder(gravity=(0.0, 0.0, 0.0))
+    cell = add_cell(b, scene)
+    model = b.finalize(device="cpu")
+    model.particle_grid = None
+    solver = newton.solvers.SolverSemiImplicit(model, enable_tri_contact=False)
+    s0, s1 = model.state(), model.state()
+
+    def internal_force(x):
+        s0.particle_q.assign(x.astype(np.float32))
+        s0.particle_qd.zero_()
+        s0.clear_forces()
+        solver.step(s0, s1, None, None, 1e-12)  # particle_f of the input state: every force of the step
+        return s0.particle_f.numpy().astype(np.float64)
+
+    eps = 1e-3
+    strain = np.diag([eps, -eps / 2, -eps / 2])
+    x0 = cell.rest_vertices_um
+    u = x0 @ strain.T
+    f = 0.5 * (internal_force(x0 + u) - internal_force(x0 - u))
+    w = -0.5 * np.sum(f * u)
+    eh, nu = scene.membrane.Eh_uN_per_m, scene.membrane.poisson_ratio
+    mu, lam = eh / (2 * (1 + nu)), eh * nu / (1 - nu**2)
+    n, a = face_normals_areas(x0, cell.faces)
+    proj = np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+    es = proj @ strain @ proj
+    w_ref = float(np.sum(a * (mu * np.einsum("fij,fij->f", es, es) + 0.5 * lam * np.trace(es, axis1=1, axis2=2) ** 2)))
+    print(f"stored energy {w:.6e} pN·µm, linear membrane {w_ref:.6e}")
+    assert w == pytest.approx(w_ref, rel=1e-4)
 
 
 def test_pressure_force_is_the_gradient_of_the_volume_and_drag_sums_to_stokes():
@@ -317,6 +386,7 @@ def test_cloth_example_runs_to_a_steady_stretched_shape():
 
 @pytest.fixture(scope="module")
 def bead_and_reference():
+    pytest.importorskip("newton", reason="Newton is not installed: pip install 'warp-rbc[newton]'")
     ex = _example("bead_single_beam")
     return ex, ex.run(level=3, rays=3000, release=False), ex.compare_with_warp_rbc(level=3, rays=3000)
 

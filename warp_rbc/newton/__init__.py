@@ -22,9 +22,11 @@ except ImportError as exc:  # the core never needs Newton; this plugin does
         f"warp_rbc.newton needs the Newton physics engine (package 'newton'), which is not installed: "
         f"{INSTALL_HINT}") from exc
 
-from .convert import CellMap, add_cell, cell_measures, cell_vertices, CellUsdRecorder, membrane_stiffnesses  # noqa: E402
+from .convert import (  # noqa: E402
+    CellMap, CellUsdRecorder, add_cell, add_rigid_cell, cell_measures, cell_vertices, membrane_stiffnesses,
+)
 from .medium import InteriorPressure, MediumDrag  # noqa: E402
 from .radiation import RadiationForce  # noqa: E402
 
-__all__ = ["RadiationForce", "InteriorPressure", "MediumDrag", "CellMap", "add_cell", "cell_vertices",
+__all__ = ["RadiationForce", "InteriorPressure", "MediumDrag", "CellMap", "add_cell", "add_rigid_cell", "cell_vertices",
            "cell_measures", "CellUsdRecorder", "membrane_stiffnesses", "INSTALL_HINT"]

@@ -109,6 +109,23 @@ def add_cell(builder, scene, *, center_um=(0.0, 0.0, 0.0), mass_pN_s2_per_um: fl
                    initial_diameter_um=smooth_extents_um(rest)["major_axis_um"])
 
 
+def add_rigid_cell(builder, scene, *, center_um=(0.0, 0.0, 0.0), density_pN_s2_per_um4: float = WATER_DENSITY_PN_S2_PER_UM4,
+                   mass_scale: float = 1.0, base_dir=None) -> int:
+    """Add the cell of ``scene`` as a free rigid body with its rest mesh as a ``GeoType.MESH``
+    shape (a trapped cell treated as rigid), mass = density × volume × ``mass_scale``; returns the
+    body index (for ``RadiationForce(model, beams, body=…)``)."""
+    import newton
+    import warp as wp
+
+    surface = surface_of_cell(scene.cell, base_dir=base_dir, source=scene.source)
+    body = builder.add_body(xform=wp.transform(wp.vec3(*(float(c) for c in center_um)), wp.quat_identity()),
+                            label="cell")
+    mesh = newton.Mesh(surface.vertices_um.astype(np.float32), surface.faces.ravel())
+    builder.add_shape_mesh(body, mesh=mesh,
+                           cfg=newton.ModelBuilder.ShapeConfig(density=float(density_pN_s2_per_um4) * mass_scale))
+    return body
+
+
 def cell_vertices(state, cell: CellMap) -> np.ndarray:
     """The cell's vertices (µm, float64, mesh order) in a Newton state."""
     q = state.particle_q.numpy()

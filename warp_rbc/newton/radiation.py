@@ -96,6 +96,19 @@ class RadiationForce:
         self.trace_time_s = 0.0
         self._since = 0
 
+    @classmethod
+    def from_scene(cls, model, scene, **kwargs) -> "RadiationForce":
+        """The beams, refractive indices, optics and retrace policy (``solver.retrace_every``,
+        ``solver.retrace_displacement_fraction``) of a warp_rbc scene; ``kwargs`` as the constructor
+        (``body``, ``triangles``, …; they override the scene's)."""
+        sv = scene.solver
+        options = {"n_medium": scene.medium.refractive_index, "n_cell": scene.cell.refractive_index,
+                   "optics": scene.optics, "retrace_every": sv.retrace_every,
+                   "retrace_displacement_fraction": sv.retrace_displacement_fraction,
+                   "sphere_level": scene.cell.mesh_level}
+        options.update(kwargs)
+        return cls(model, scene.beams, **options)
+
     # ------------------------------------------------------------------ the light
     @property
     def beams(self):
