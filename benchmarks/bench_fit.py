@@ -2,7 +2,7 @@
 the balanced preset (scenes/paper_dual_trap_normal.toml as it is), the paper's Fig. 7a regime.
 
 The data are synthesized by the same iterative model at the paper's values (Eh = 15.99 µN/m,
-ρ = 3.554 µm; PHYSICS.md §2) without noise, with std_um = 0.05 µm; the fit starts 10 % off
+ρ = 3.554 µm; docs/physics.md §2) without noise, with std_um = 0.05 µm; the fit starts 10 % off
 (``--start-factor``). Prints the forward-run count, the warm-started runs and the wall time.
 
     .venv/bin/python benchmarks/bench_fit.py [--executor local] [--start-factor 1.1] [--quick]

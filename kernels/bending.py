@@ -8,7 +8,7 @@ H_i = M_i/A_i, and the energy is
 
     E = Σ_i 2κ (H_i − H0_i)² A_i  = Σ_i 2κ (M_i − H0_i A_i)² / A_i,
 
-the discrete form of (κ/2)∫(2H − 2H0)² dA (PHYSICS.md §5) with H0_i = H_i of the rest shape.
+the discrete form of (κ/2)∫(2H − 2H0)² dA (docs/physics.md §5) with H0_i = H_i of the rest shape.
 Passes: vertex areas (faces), dihedral angles and M (edges), per-vertex coefficients, then the
 forces of the curvature part (edges) and of the area part (faces).
 Edge data: ``edges[e] = (a, b)``, ``opposite[e] = (c, d)`` with faces (a, b, c) and (b, a, d)

@@ -1,6 +1,6 @@
 """Kinematic constraints: the paper's six poles, and removal of rigid-body motion.
 
-Poles (PHYSICS.md §2): vertex ``indices[n]`` may move only along ``axes[n]`` through ``center``.
+Poles (docs/physics.md §2): vertex ``indices[n]`` may move only along ``axes[n]`` through ``center``.
 Rigid motion: ``moments`` (float64) collects 0 M, 1–3 Σm x, 4–6 Σm v, 7–9 Σm x×v, 10–12 ΣF,
 13–15 Σx×F, 16–21 Σm x⊗x (xx, yy, zz, xy, xz, yz); ``rigid_solve`` turns them into
 ``coef`` (float64): 0–2 centroid c, 3–5 V, 6–8 ω, 9–11 A, 12–14 α, with M V = Σm v,

@@ -1,4 +1,4 @@
-"""In-plane elasticity of the membrane: constant-strain triangles and edge springs (PHYSICS.md §5).
+"""In-plane elasticity of the membrane: constant-strain triangles and edge springs (docs/physics.md §5).
 
 Each force kernel adds −∂W/∂x into the shared force array ``f`` (pN); its energy twin writes the
 element energies W (pN·µm) into a per-element array. Per-face rest data: ``dm_inv`` is the inverse

@@ -1,4 +1,4 @@
-"""An independent NumPy implementation of the multi-event ray tracer (PHYSICS.md §4).
+"""An independent NumPy implementation of the multi-event ray tracer (docs/physics.md §4).
 
 Vectorized over rays, one generation of branches at a time, with a pluggable intersection:
 the exact sphere (analytic roots, exact normals) for the tests, or trimesh's ray API (embree

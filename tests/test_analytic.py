@@ -1,4 +1,4 @@
-"""The analytic (membrane-theory) mode against the closed forms of PHYSICS.md §5."""
+"""The analytic (membrane-theory) mode against the closed forms of docs/physics.md §5."""
 
 import numpy as np
 import pytest
@@ -89,7 +89,7 @@ def test_basis_matches_measures_and_gradient_is_tangent():
 
 
 def test_stiffness_of_degree_two_paper_cell():
-    # PHYSICS.md §5: bending relative to membrane stiffness for the paper's cell (Eh 15.99, ρ 3.554,
+    # docs/physics.md §5: bending relative to membrane stiffness for the paper's cell (Eh 15.99, ρ 3.554,
     # κ 0.2, ν 0.5) is 2 %, 35 % and 164 % at n = 2, 4, 6.
     m, b = stiffness_Pa_per_um(np.array([2, 4, 6]), 3.554, 15.99, 0.5, 0.2)
     assert list(np.round(100 * b / m)) == [2, 35, 164]

@@ -1,4 +1,4 @@
-"""The focused-Gaussian ray model (PHYSICS.md §3) against its defining formulas."""
+"""The focused-Gaussian ray model (docs/physics.md §3) against its defining formulas."""
 
 import numpy as np
 import pytest

@@ -114,7 +114,7 @@ def test_dynamic_reaches_the_iterative_shape(hookean_at, D):
 
 
 def test_hookean_and_linear_differ_at_full_power(hookean_at):
-    # PHYSICS.md §8: the paper's loads are not small, so geometric nonlinearity matters.
+    # docs/physics.md §8: the paper's loads are not small, so geometric nonlinearity matters.
     _, linear = run(NORMAL, trap__separation_um=5.07)
     _, hookean = hookean_at(5.07)
     d0 = linear["initial_diameter_um"]

@@ -51,7 +51,9 @@ def test_the_registry_line_is_the_only_wiring():
 
 
 def test_force_is_minus_the_gradient_of_its_energy():
-    sim = Simulation(_scene())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = Simulation(_scene())
     term = next(t for t in sim.terms if isinstance(t, BodyForceTerm))
     state = sim.model.state()
     rng = np.random.default_rng(3)
@@ -94,3 +96,18 @@ def test_the_control_scales_the_load():
     scaled, _ = _run(_scene(), before_run=lambda sim: (sim.control.set_load_scale(0, 0.5),
                                                        sim.stepper.update_terms()))
     assert np.abs(scaled.vertices - half.vertices).max() < 1e-12
+
+
+def test_a_term_added_later_enters_the_stability_limit():
+    # the same elastic term twice doubles the stiffness K: ω_max² of M⁻¹K doubles, and FIRE's
+    # limit 2/ω_max falls by √2 (to the power iteration's convergence)
+    from warp_rbc.elastic import MembraneTerm
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = Simulation(_scene(model="hookean"))
+    before = sim.solver.stability_limit()
+    sim.add_term(MembraneTerm(sim.model, "hookean"))
+    after = sim.solver.stability_limit()
+    assert after == pytest.approx(before / np.sqrt(2.0), rel=2e-3)
+    assert [t.name for t in sim.all_terms].count("hookean") == 2

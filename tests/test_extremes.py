@@ -120,7 +120,7 @@ def test_stiffness_extremes_static(Eh, tmp_path):
 
 
 def test_stiffness_extremes_analytic_scale_as_1_over_Eh(tmp_path):
-    # linear membrane theory without bending: w ∝ 1/Eh exactly (PHYSICS.md §5), from 0.1 to 1000 µN/m
+    # linear membrane theory without bending: w ∝ 1/Eh exactly (docs/physics.md §5), from 0.1 to 1000 µN/m
     shapes = []
     for Eh in (0.1, 1000.0):
         _, sim = run(scene(mode="analytic", membrane={"Eh_uN_per_m": Eh, "bending_modulus_pN_um": 0.0}, usd=False),

@@ -1,8 +1,8 @@
 """Fitting Eh and ρ to a major-axis curve (warp_rbc.fit), the executors, and bad data files.
 
-The forward model is the analytic mode (linear membrane theory of the sphere, PHYSICS.md §5) on a
+The forward model is the analytic mode (linear membrane theory of the sphere, docs/physics.md §5) on a
 coarse mesh with few rays: synthetic data are made by the same model, so the reference of each
-round trip is the generating parameter set itself (PHYSICS.md §2: normal RBC Eh = 15.99 µN/m,
+round trip is the generating parameter set itself (docs/physics.md §2: normal RBC Eh = 15.99 µN/m,
 ρ = 3.554 µm; NEM-treated Eh = 24.39 µN/m, ρ = 3.697 µm)."""
 
 from pathlib import Path
@@ -68,7 +68,7 @@ def test_round_trip_noise_free_within_half_percent():
 
 
 def test_nem_set_distinguished_from_normal(normal_fit):
-    # reference: PHYSICS.md §2 — NEM stiffens the membrane (24.39 vs 15.99 µN/m); the two fitted Eh
+    # reference: docs/physics.md §2 — NEM stiffens the membrane (24.39 vs 15.99 µN/m); the two fitted Eh
     # must differ by more than 3 combined standard errors
     data = synthesize(SCENE, NEM, PAPER_SEPARATIONS_UM, SIGMA_UM, seed=8, overrides=FAST)
     nem = fit(SCENE, data, PARAMS, overrides=_start(NORMAL, 1.0))

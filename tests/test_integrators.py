@@ -86,7 +86,7 @@ def test_auto_dt_is_inside_the_limit_and_scales_with_stiffness():
 
 def _stretch(Eh, level, integrator, max_steps):
     # a load giving > 30 % elongation along z: cos² load σ0 = Eh'/ρ, volume conserved, with
-    # Eh' = Eh + 22κ/ρ² the degree-2 stiffness including bending (PHYSICS.md §5, κ = 0.2 pN·µm)
+    # Eh' = Eh + 22κ/ρ² the degree-2 stiffness including bending (docs/physics.md §5, κ = 0.2 pN·µm)
     eh_eff = Eh + 22 * 0.2 / RHO_UM ** 2
     sim = Simulation(_scene(level=level, Eh=Eh, integrator=integrator, amplitude=1.0 * eh_eff / RHO_UM,
                             max_steps=max_steps, tol=1e-5))

@@ -1,4 +1,4 @@
-"""Model only what a scene requires (DESIGN.md): a term the scene does not ask for is never built
+"""Model only what a scene requires (docs/architecture.md, "Contracts"): a term the scene does not ask for is never built
 and never launched. Proved by counting every Warp launch of a run, by kernel file (= term)."""
 
 import warnings

@@ -28,7 +28,7 @@ def test_ellipsoid_extents(level):
 
 
 def test_smooth_fit_ignores_a_single_vertex_spike():
-    # reference: PHYSICS.md §8 — one displaced vertex is a mesh artifact, not a shape change
+    # reference: docs/physics.md §8 — one displaced vertex is a mesh artifact, not a shape change
     s = icosphere(3.554, 4)
     v = s.vertices_um.copy()
     i = int(np.argmax(v[:, 0]))

@@ -2,7 +2,7 @@
 force or torque; rigid rotations cost nothing (hookean, springs, bending, area terms).
 
 References: the forces are defined as −∂E/∂x of the energies written in kernels/elastic.py and
-kernels/bending.py (jax-md's "every force derives from an energy", DESIGN.md); the checks are
+kernels/bending.py (jax-md's "every force derives from an energy", docs/architecture.md); the checks are
 central finite differences of those energies in float64, and Newton's third law / Noether
 (translation and rotation invariance of an internal energy ⇒ ΣF = 0, Σx×F = 0).
 """

@@ -1,7 +1,7 @@
-"""Simulation runs of load-only scenes: outputs with DESIGN.md's keys, atomic files, progress.
+"""Simulation runs of load-only scenes: outputs with the README's keys, atomic files, progress.
 
-References: DESIGN.md "Each run writes into DIR" (summary keys, history header), the shipped
-validation scenes against PHYSICS.md §5 (uniform dilation, cos² poles).
+References: README "Command line" (summary keys, history header), the shipped
+validation scenes against docs/physics.md §5 (uniform dilation, cos² poles).
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def test_only_requested_terms_are_built():
 
 @pytest.mark.parametrize("name", ["validate_pressure", "validate_cos2"])
 def test_shipped_validation_scenes(name, tmp_path):
-    # reference: PHYSICS.md §5 — dilation (1−ν)ρ²p/(2Eh); cos² pole ρ²σ0/Eh (bending adds ~2 %)
+    # reference: docs/physics.md §5 — dilation (1−ν)ρ²p/(2Eh); cos² pole ρ²σ0/Eh (bending adds ~2 %)
     scene = wr.load_scene(SCENES / f"{name}.toml")
     s = Simulation(scene).run(tmp_path, quiet=True).summary
     assert s["converged"]

@@ -1,12 +1,12 @@
-"""The membrane solver against linear membrane theory of a sphere (PHYSICS.md §5), through fitted
-modal amplitudes — never single vertices (PHYSICS.md §8).
+"""The membrane solver against linear membrane theory of a sphere (docs/physics.md §5), through fitted
+modal amplitudes — never single vertices (docs/physics.md §8).
 
-References (PHYSICS.md §5, radius ρ, 2D Young's modulus Eh, Poisson ratio ν, bending κ):
+References (docs/physics.md §5, radius ρ, 2D Young's modulus Eh, Poisson ratio ν, bending κ):
 - uniform pressure p, free volume: w = (1−ν)ρ²p/(2Eh);
 - Guck's cos² load σ0 cos²θ, free volume: poles w = ρ²σ0/Eh, equator −(1+ν)ρ²σ0/(4Eh);
 - Legendre load p_n P_n(cosθ), n ≥ 2, volume conserved: w_n = p_n ρ²(n²+n−1+ν)/[Eh(n−1)(n+2)],
   with bending p_n/w_n = Eh(n−1)(n+2)/[ρ²(n²+n−1+ν)] + κ(n−1)²(n+2)²/ρ⁴;
-- spring network: ν = 1/3, Eh as set (warp_rbc/elastic.py, PHYSICS.md §5).
+- spring network: ν = 1/3, Eh as set (warp_rbc/elastic.py, docs/physics.md §5).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ def modes(m, st, axis=(0, 0, 1), degree=10):
 
 @pytest.mark.parametrize("model", ["hookean", "linear"])
 def test_uniform_pressure_dilation(model):
-    # reference: w = (1−ν)ρ²p/(2Eh) (PHYSICS.md §5, n = 0), small p, within 1 %
+    # reference: w = (1−ν)ρ²p/(2Eh) (docs/physics.md §5, n = 0), small p, within 1 %
     p = 1e-4
     m, st, _ = solve(4, [LoadSpec(kind="uniform", amplitude_Pa=p)], model=model)
     w0 = modes(m, st, degree=4)[0]
@@ -79,7 +79,7 @@ def _pole_equator(a):
 
 
 def test_cos2_poles_and_equator_converge_to_theory():
-    # reference: PHYSICS.md §5, Guck's load; 2 % at level 5; observed order reported
+    # reference: docs/physics.md §5, Guck's load; 2 % at level 5; observed order reported
     s0 = 1e-4
     pole_t = RHO_UM ** 2 * s0 / EH
     eq_t = -(1 + NU) * RHO_UM ** 2 * s0 / (4 * EH)
@@ -122,7 +122,7 @@ def _legendre_stiffness(n, kappa):
 @pytest.mark.parametrize("kappa", [0.0, KAPPA])
 @pytest.mark.parametrize("n", [2, 3, 4, 5, 6])
 def test_legendre_degree_response(n, kappa):
-    # reference: PHYSICS.md §5 per-degree stiffness, volume conserved; 3 % at level 5.
+    # reference: docs/physics.md §5 per-degree stiffness, volume conserved; 3 % at level 5.
     # The linear membrane is the exact counterpart of that theory; rigid motion is removed
     # (`free`), since on the mesh an odd-degree load keeps a small net force.
     amp = 0.01
@@ -154,7 +154,7 @@ def _extents(level, kappa, max_steps):
 
 def test_compressed_belt_converges_with_bending_and_report_without():
     # reference: mesh convergence (Cauchy) of the smooth-fit extents; σ0 cos²θ with the volume
-    # conserved pulls the poles and compresses the equatorial belt (PHYSICS.md §8)
+    # conserved pulls the poles and compresses the equatorial belt (docs/physics.md §8)
     with_b = {lv: _extents(lv, KAPPA, 20000) for lv in (3, 4, 5)}
     for lv, (e, info, rms) in with_b.items():
         print(f"κ = 0.2, level {lv}: extents x, y, z = {np.round(e, 5)} µm, converged {info.converged}, "

@@ -27,7 +27,7 @@ def sphere4():
     return icosphere(3.86, 4)
 
 
-# ---------------------------------------------------------------- the force of one event (PHYSICS.md §4)
+# ---------------------------------------------------------------- the force of one event (docs/physics.md §4)
 
 
 @pytest.mark.parametrize("n_cell, outward", [(1.378, True), (1.30, False), (1.635, True)])
@@ -191,7 +191,7 @@ def test_ashkin_uniformly_filled_aperture(fine_unit_sphere):
 
 
 def test_sine_mapping_gives_weaker_axial_trap(fine_unit_sphere):
-    # PHYSICS.md §4: with the sine (aplanatic) mapping the same sphere gives ≈ −0.144 axially.
+    # docs/physics.md §4: with the sine (aplanatic) mapping the same sphere gives ≈ −0.144 axially.
     t = tracer(fine_unit_sphere, [], n_medium=1.33, n_cell=1.33 * 1.2, max_events=16, min_power_fraction=1e-7)
     best = 0.0
     for z in np.linspace(0.9, 1.2, 7):

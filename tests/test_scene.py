@@ -1,5 +1,5 @@
 """Scene files: layering, overrides, and every kind of bad input refused before any work starts
-(DESIGN.md "Scene files": ``file:table.key: problem; allowed: ...``, exit status 2, nothing written)."""
+(README "Command line": ``file:table.key: problem; allowed: ...``, exit status 2, nothing written)."""
 
 import numpy as np
 import pytest

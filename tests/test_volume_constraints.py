@@ -2,9 +2,9 @@
 
 References: incompressibility as an exact constraint (|ΔV/V0| < 1e-6, float64 sums); the
 interior pressure as its Lagrange multiplier — under a uniform outward traction p with the
-volume conserved it is −p and nothing moves (PHYSICS.md §5, n = 0); a penalty volume stiffens
+volume conserved it is −p and nothing moves (docs/physics.md §5, n = 0); a penalty volume stiffens
 dilation by 3K/ρ (ΔV/V0 = 3w/ρ); pure viscous damping is dissipative (dE/dt = −γ v² ≤ 0);
-constraint definitions of PHYSICS.md §2 (poles) and DESIGN.md (free: no rigid motion).
+constraint definitions of docs/physics.md §2 (poles) and docs/physics.md §5.6 (free: no rigid motion).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def test_conserved_volume_holds_to_1e6_through_a_large_deformation(integrator):
 
 
 def test_conserved_volume_pressure_cancels_a_uniform_load():
-    # reference: PHYSICS.md §5, n = 0 with the volume conserved: interior pressure −p, w0 = 0
+    # reference: docs/physics.md §5, n = 0 with the volume conserved: interior pressure −p, w0 = 0
     p = 0.3
     m, sp = _stepper(loads=[LoadSpec(kind="uniform", amplitude_Pa=p)])
     st = State(m)
@@ -102,7 +102,7 @@ def test_energy_never_rises_under_pure_damping(volume, integrator):
 
 
 def test_poles_move_only_along_their_axes():
-    # reference: PHYSICS.md §2 — the six poles slide on ±x, ±y, ±z
+    # reference: docs/physics.md §2 — the six poles slide on ±x, ±y, ±z
     m, sp = _stepper(volume="conserved", loads=[LoadSpec(kind="cos2", amplitude_Pa=0.5, axis=(1.0, 0.3, 0.2))])
     st = State(m)
     sp.relax(st, 800, 1e-8, 1e-8)
@@ -153,7 +153,7 @@ def test_poles_and_volume_reach_the_constrained_equilibrium(level):
 
 
 def test_free_mode_removes_net_translation_and_rotation():
-    # reference: DESIGN.md `free` — a net point force and torque produce no rigid motion
+    # reference: docs/physics.md §5.6, `free` — a net point force and torque produce no rigid motion
     load = LoadSpec(kind="point", position_um=(RHO_UM, 0.0, 0.0), force_pN=(0.0, 0.5, 0.3), radius_um=0.5)
     m, sp = _stepper(volume="conserved", constraints="free", loads=[load], integrator="damped")
     st = State(m)

@@ -1,4 +1,4 @@
-"""Linear membrane theory of a sphere under a normal traction (PHYSICS.md §5): the paper's
+"""Linear membrane theory of a sphere under a normal traction (docs/physics.md §5): the paper's
 "static deformation", with the bending term.
 
 The outward normal load p(θ, φ) — here the vertex forces of the optics on the undeformed sphere —
@@ -41,7 +41,7 @@ def degree_of_columns(degree: int) -> np.ndarray:
 
 def stiffness_Pa_per_um(n: np.ndarray, radius_um: float, Eh_uN_per_m: float, poisson_ratio: float,
                         bending_modulus_pN_um: float) -> tuple[np.ndarray, np.ndarray]:
-    """Membrane and bending stiffness p_nm / w_nm (Pa/µm) of degree n (PHYSICS.md §5)."""
+    """Membrane and bending stiffness p_nm / w_nm (Pa/µm) of degree n (docs/physics.md §5)."""
     n = np.asarray(n, dtype=float)
     rho, nu = radius_um, poisson_ratio
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -31,7 +31,7 @@ FLUID_DENSITY_PN_S2_PER_UM4 = 1.0e-9
 
 def lame_moduli(Eh_uN_per_m: float, poisson_ratio: float) -> tuple[float, float]:
     """2D Lamé moduli (pN/µm) of a membrane of 2D Young's modulus Eh and Poisson ratio ν:
-    μ = Eh/(2(1+ν)), λ = Eh·ν/(1−ν²) (plane stress, PHYSICS.md §5)."""
+    μ = Eh/(2(1+ν)), λ = Eh·ν/(1−ν²) (plane stress, docs/physics.md §5)."""
     return Eh_uN_per_m / (2.0 * (1.0 + poisson_ratio)), Eh_uN_per_m * poisson_ratio / (1.0 - poisson_ratio ** 2)
 
 
