@@ -15,11 +15,10 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .errors import SceneError
 from .kernels import loads as K
 from .launches import launch, launch_cmd
 from .model import Model
-from .scene import LoadSpec
+from .scene import LoadSpec, check_point_load, point_load_vertices
 from .term import Term
 
 KINDS = {"uniform": K.UNIFORM, "cos2": K.COS2, "legendre": K.LEGENDRE}
@@ -86,12 +85,8 @@ class PointLoadTerm(_ScaledLoad):
 
     def __init__(self, model: Model, spec: LoadSpec, source: str = "<scene>", index: int = 0):
         super().__init__(model, spec, index)
-        d = np.linalg.norm(model.rest_vertices_um - np.asarray(spec.position_um), axis=1)
-        idx = np.flatnonzero(d <= spec.radius_um)
-        if len(idx) == 0:
-            raise SceneError(source, f"loads[{index}].radius_um",
-                             f"no vertex within {spec.radius_um} µm of {list(spec.position_um)} "
-                             f"(nearest at {d.min():.4g} µm)", f"a radius >= {d.min():.4g}")
+        check_point_load(spec, model.rest_vertices_um, source, index)  # the loader's check, for a model built in code
+        idx = np.asarray(point_load_vertices(spec, model.rest_vertices_um)[0])
         self.vertices = idx.astype(np.int32)
         self._idx = wp.array(self.vertices, dtype=wp.int32, device=model.device)
 
