@@ -13,7 +13,7 @@ from .loads import build_load_terms
 from .model import Model
 from .term import Term
 from .viscous import ViscousSolver
-from .volume import build_volume
+from .volume import build_volume_constraints, build_volume_terms
 
 
 def build_terms(model: Model, source: str = "<scene>") -> list[Term]:
@@ -22,7 +22,7 @@ def build_terms(model: Model, source: str = "<scene>") -> list[Term]:
     terms = build_elastic_terms(model)
     if model.membrane.bending_modulus_pN_um > 0:
         terms.append(BendingTerm(model, model.membrane.bending_modulus_pN_um))
-    terms += build_volume(model)[0]
+    terms += build_volume_terms(model)
     terms += build_load_terms(model, source)
     return terms
 
@@ -31,7 +31,7 @@ def build_constraint_list(model: Model) -> list:
     """Volume constraint first (its pressure is computed from the full force, with its gradient
     restricted to the kinematics' directions), then the kinematics."""
     kinematic = build_constraints(model)
-    return build_volume(model, kinematic)[1] + kinematic
+    return build_volume_constraints(model, kinematic) + kinematic
 
 
 def is_physical(integrator: str) -> bool:

@@ -136,11 +136,16 @@ class VolumePenaltyTerm(Term):
         return {"name": self.name, "bulk_modulus_Pa": self.bulk_modulus_Pa}
 
 
-def build_volume(model: Model, kinematic: list[Constraint] = ()) -> tuple[list[Term], list[Constraint]]:
-    """(terms, constraints) for the ``[volume]`` table; ``kinematic``: the run's other constraints."""
-    mode = model.volume.mode
-    if mode == "conserved":
-        return [], [VolumeConstraint(model, kinematic)]
-    if mode == "penalty":
-        return [VolumePenaltyTerm(model, model.volume.bulk_modulus_Pa)], []
-    return [], []
+def build_volume_terms(model: Model) -> list[Term]:
+    """The force term of ``[volume]``: the penalty, or none."""
+    if model.volume.mode == "penalty":
+        return [VolumePenaltyTerm(model, model.volume.bulk_modulus_Pa)]
+    return []
+
+
+def build_volume_constraints(model: Model, kinematic: list[Constraint] = ()) -> list[Constraint]:
+    """The constraint of ``[volume]``: the conserved volume, or none; ``kinematic``: the run's
+    other constraints."""
+    if model.volume.mode == "conserved":
+        return [VolumeConstraint(model, kinematic)]
+    return []
