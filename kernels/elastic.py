@@ -167,6 +167,86 @@ overload(cst_hookean_force, x="v[]", dm_inv="m[]", area0="s[]", mu="s", lam="s",
 overload(cst_hookean_energy, x="v[]", dm_inv="m[]", area0="s[]", mu="s", lam="s", energy="s[]")
 
 
+# ------------------------------------------------------------------ Skalak (finite strain) CST
+# W = (G/4)(I1² + 2I1 − 2I2) + (G·c/4)·I2², I1 = tr C − 2, I2 = det C − 1, C = FᵀF (Skalak, Tozeren,
+# Zarda & Chien 1973, in the form of Barthès-Biesel); at small strain G tr(E²) + G·c·(tr E)²: shear
+# modulus μ = G, area modulus K = G(1 + 2c), i.e. λ = 2Gc. S = 2∂W/∂C = G(I1 + 1)·I + G(c·I2 − 1)·cof C.
+
+
+@wp.func
+def _skalak_density(c00: Any, c11: Any, c01: Any, g: Any, c: Any):
+    one = type(g)(1.0)
+    two = type(g)(2.0)
+    i1 = c00 + c11 - two
+    i2 = c00 * c11 - c01 * c01 - one
+    return type(g)(0.25) * g * (i1 * i1 + two * i1 - two * i2) + type(g)(0.25) * g * c * i2 * i2
+
+
+@wp.kernel
+def cst_skalak_force(
+    x: wp.array(dtype=Any),
+    faces: wp.array(dtype=wp.vec3i),
+    dm_inv: wp.array(dtype=Any),
+    area0: wp.array(dtype=Any),
+    g: Any,
+    c: Any,
+    f: wp.array(dtype=Any),
+):
+    """CST on C = FᵀF, F = [x1−x0, x2−x0]·Dm⁻¹ (3×2); ∂W/∂F = A0·F·S with the Skalak S."""
+    t = wp.tid()
+    i = faces[t][0]
+    j = faces[t][1]
+    k = faces[t][2]
+    dinv = dm_inv[t]
+    d1 = x[j] - x[i]
+    d2 = x[k] - x[i]
+    c0 = d1 * dinv[0, 0] + d2 * dinv[1, 0]
+    c1 = d1 * dinv[0, 1] + d2 * dinv[1, 1]
+    one = type(g)(1.0)
+    c00 = wp.dot(c0, c0)
+    c11 = wp.dot(c1, c1)
+    c01 = wp.dot(c0, c1)
+    i1 = c00 + c11 - type(g)(2.0)
+    i2 = c00 * c11 - c01 * c01 - one
+    a0 = area0[t]
+    iso = a0 * g * (i1 + one)
+    cof = a0 * g * (c * i2 - one)
+    s00 = iso + cof * c11
+    s11 = iso + cof * c00
+    s01 = -cof * c01
+    p0 = c0 * s00 + c1 * s01
+    p1 = c0 * s01 + c1 * s11
+    gj = p0 * dinv[0, 0] + p1 * dinv[0, 1]
+    gk = p0 * dinv[1, 0] + p1 * dinv[1, 1]
+    wp.atomic_add(f, j, -gj)
+    wp.atomic_add(f, k, -gk)
+    wp.atomic_add(f, i, gj + gk)
+
+
+@wp.kernel
+def cst_skalak_energy(
+    x: wp.array(dtype=Any),
+    faces: wp.array(dtype=wp.vec3i),
+    dm_inv: wp.array(dtype=Any),
+    area0: wp.array(dtype=Any),
+    g: Any,
+    c: Any,
+    energy: wp.array(dtype=Any),
+):
+    t = wp.tid()
+    i = faces[t][0]
+    dinv = dm_inv[t]
+    d1 = x[faces[t][1]] - x[i]
+    d2 = x[faces[t][2]] - x[i]
+    c0 = d1 * dinv[0, 0] + d2 * dinv[1, 0]
+    c1 = d1 * dinv[0, 1] + d2 * dinv[1, 1]
+    energy[t] = area0[t] * _skalak_density(wp.dot(c0, c0), wp.dot(c1, c1), wp.dot(c0, c1), g, c)
+
+
+overload(cst_skalak_force, x="v[]", dm_inv="m[]", area0="s[]", g="s", c="s", f="v[]")
+overload(cst_skalak_energy, x="v[]", dm_inv="m[]", area0="s[]", g="s", c="s", energy="s[]")
+
+
 # ------------------------------------------------------------------------------- edge springs
 # law 0: linear, W = ½k(ℓ−L0)². law 1: worm-like chain + power-law repulsion (Fedosov 2010, m = 2),
 # W = A·ℓmax·(3x²−2x³)/(4(1−x)) + kp/ℓ − W(L0), x = ℓ/ℓmax; A and kp set per edge so that the

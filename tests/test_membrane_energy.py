@@ -31,6 +31,7 @@ def _term(name, model):
     return {
         "linear": lambda: MembraneTerm(model, "linear"),
         "hookean": lambda: MembraneTerm(model, "hookean"),
+        "skalak": lambda: MembraneTerm(model, "skalak"),
         "springs-linear": lambda: SpringTerm(model),
         "springs-wlc": lambda: SpringTerm(model),
         "local-area": lambda: LocalAreaTerm(model, 30.0),
@@ -40,8 +41,8 @@ def _term(name, model):
     }[name]()
 
 
-TERMS = ["linear", "hookean", "springs-linear", "springs-wlc", "local-area", "global-area", "bending", "volume-penalty"]
-ROTATION_FREE = ["hookean", "springs-linear", "springs-wlc", "local-area", "global-area", "bending", "volume-penalty"]
+TERMS = ["linear", "hookean", "skalak", "springs-linear", "springs-wlc", "local-area", "global-area", "bending", "volume-penalty"]
+ROTATION_FREE = ["hookean", "skalak", "springs-linear", "springs-wlc", "local-area", "global-area", "bending", "volume-penalty"]
 
 
 def _spring_law(name):
@@ -156,3 +157,41 @@ def test_bending_rest_sphere_carries_no_force_and_curvature_is_one_over_radius()
     assert np.abs(f).max() < 1e-12
     h = term.rest_mean_curvature_per_um
     assert abs(np.average(h, weights=model.vertex_area0_um2) * RHO_UM - 1.0) < 2e-3
+
+
+def _skalak_density_reference(lam1, lam2, g, c):
+    """W of Skalak et al. (1973) from the principal stretches: I1 = λ1² + λ2² − 2, I2 = λ1²λ2² − 1."""
+    i1, i2 = lam1 ** 2 + lam2 ** 2 - 2.0, (lam1 * lam2) ** 2 - 1.0
+    return g / 4.0 * (i1 ** 2 + 2.0 * i1 - 2.0 * i2) + g * c / 4.0 * i2 ** 2
+
+
+@pytest.mark.parametrize("lam1, lam2", [(1.3, 1.0), (1.5, 0.8), (0.7, 0.7), (2.0, 1.1)])
+def test_skalak_energy_of_a_homogeneous_stretch(lam1, lam2):
+    # reference: the closed form in the principal stretches; a homogeneous stretch of the
+    # sphere's coordinates along x, y in the local frame is not homogeneous on a curved mesh, so
+    # take a flat closed "pillow": two triangles back to back, stretched in their plane
+    from warp_rbc.geometry import Surface
+
+    pts = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    surface = Surface(pts, np.array([[0, 1, 2], [0, 2, 1]], dtype=np.int32))
+    spec = MembraneSpec(model="skalak", Eh_uN_per_m=EH, poisson_ratio=0.3, bending_modulus_pN_um=0.0)
+    model = Model.build(surface, spec, precision="float64")
+    term = MembraneTerm(model, "skalak")
+    mu, lam = model.lame_uN_per_m
+    st = State(model, pts * np.array([lam1, lam2, 1.0]))
+    expected = 2 * 0.5 * _skalak_density_reference(lam1, lam2, mu, lam / (2 * mu))  # two triangles of area ½
+    assert term.energy(st) == pytest.approx(expected, rel=1e-12)
+
+
+def test_skalak_and_st_venant_kirchhoff_agree_at_small_strain():
+    # reference: both expand to μ tr(E²) + (λ/2)(tr E)² (G = μ, λ = 2Gc); their difference is
+    # cubic in the strain, so the relative difference halves with the amplitude (order 1)
+    model = _model(level=2)
+    sk, svk = MembraneTerm(model, "skalak"), MembraneTerm(model, "hookean")
+    u = _deformed(model, noise=0.02) - model.rest_vertices_um
+    rel = []
+    for a in (0.02, 0.01, 0.005):
+        st = State(model, model.rest_vertices_um + a * u)
+        rel.append(abs(sk.energy(st) / svk.energy(st) - 1.0))
+    order = np.log2(np.array(rel[:-1]) / np.array(rel[1:]))
+    assert rel[-1] < 1e-2 and np.all(np.abs(order - 1.0) < 0.15), (rel, order)

@@ -3,7 +3,11 @@
 - ``linear``: geometrically linear constant-strain triangles about the rest shape (the paper's
   membrane theory; the exact discrete counterpart of docs/physics.md §5 at any load amplitude);
 - ``hookean``: the same triangles on the Green strain (St Venant–Kirchhoff): Hooke's law at small
-  strain, invariant under rigid rotations of any size;
+  strain, invariant under rigid rotations of any size; it softens in compression;
+- ``skalak``: the Skalak law on the same triangles, W = (G/4)(I1² + 2I1 − 2I2) + (G·c/4)·I2²
+  (Skalak et al. 1973), the red-cell standard for large strain: shear modulus G = μ and area
+  modulus K = G(1 + 2c) taken from the scene's Eh and ν (μ = Eh/(2(1+ν)), K = λ + μ); the
+  same as ``hookean`` at small strain, strain-hardening in area at large strain;
 - ``springs``: edge springs (linear, or worm-like chain + power-law repulsion), optionally with
   per-triangle area springs;
 - a global area term (``global_area_modulus_uN_per_m`` > 0), with any model.
@@ -41,16 +45,25 @@ def spring_network_moduli(Eh_uN_per_m: float, area_modulus_uN_per_m: float = 0.0
     return 4.0 * k_area * mu / (k_area + mu), (k_area - mu) / (k_area + mu)
 
 
+#: kind → (force kernel, energy kernel) of the constant-strain triangles
+CST_KERNELS = {"linear": (K.cst_linear_force, K.cst_linear_energy),
+               "hookean": (K.cst_hookean_force, K.cst_hookean_energy),
+               "skalak": (K.cst_skalak_force, K.cst_skalak_energy)}
+
+
 class MembraneTerm(Term):
-    """Constant-strain triangles, ``kind`` = "linear" (small strain about the rest shape) or
-    "hookean" (Green strain, St Venant–Kirchhoff), energy Σ A0 [μ tr(ε²) + (λ/2) tr(ε)²]."""
+    """Constant-strain triangles, ``kind`` = "linear" (small strain about the rest shape),
+    "hookean" (Green strain, St Venant–Kirchhoff: energy Σ A0 [μ tr(E²) + (λ/2) tr(E)²]) or
+    "skalak" (Σ A0 W_Skalak with G = μ, c = λ/(2μ): the same moduli at small strain)."""
 
     def __init__(self, model: Model, kind: str):
         super().__init__(model)
-        if kind not in ("linear", "hookean"):
+        if kind not in CST_KERNELS:
             raise ValueError(kind)
         self.name = kind
         mu, lam = model.lame_uN_per_m
+        if kind == "skalak":  # the kernel's (G, c)
+            mu, lam = mu, lam / (2.0 * mu)
         self.mu, self.lam = model.s(mu), model.s(lam)
         self._energy = wp.zeros(model.n_faces, dtype=model.scalar, device=model.device)
 
@@ -63,11 +76,11 @@ class MembraneTerm(Term):
         return [state.x, m.arrays.faces, m.arrays.face_dm_inv, m.arrays.face_area0_um2, self.mu, self.lam, out]
 
     def _record(self, state):
-        kernel = K.cst_linear_force if self.name == "linear" else K.cst_hookean_force
+        kernel = CST_KERNELS[self.name][0]
         return [launch_cmd(kernel, self.model.n_faces, self._args(state, state.f), self.model.device)]
 
     def energy(self, state: State) -> float:
-        kernel = K.cst_linear_energy if self.name == "linear" else K.cst_hookean_energy
+        kernel = CST_KERNELS[self.name][1]
         launch(kernel, self.model.n_faces, self._args(state, self._energy), self.model.device)
         return float(np.sum(self._energy.numpy(), dtype=np.float64))
 

@@ -105,11 +105,11 @@ class MediumSpec:
 
 @dataclass(frozen=True)
 class MembraneSpec:
-    model: str = _spec("hookean", "in-plane law: small-strain triangles, St Venant–Kirchhoff, or edge springs",
-                       choices=("linear", "hookean", "springs"))
+    model: str = _spec("hookean", "in-plane law: small-strain triangles, St Venant–Kirchhoff, Skalak, or edge "
+                       "springs", choices=("linear", "hookean", "skalak", "springs"))
     Eh_uN_per_m: float = _spec(15.99, "2D Young's modulus Eh (µN/m = pN/µm; the paper's normal cell 15.99)",
                                check=lambda v: 0 < v <= 1e6, allowed="0 < Eh <= 1e6")
-    poisson_ratio: float = _spec(0.5, "2D Poisson ratio ν (linear and hookean; springs have ν = 1/3)",
+    poisson_ratio: float = _spec(0.5, "2D Poisson ratio ν (linear, hookean, skalak; springs have ν = 1/3)",
                                  check=lambda v: -1.0 < v < 1.0, allowed="-1 < ν < 1")
     bending_modulus_pN_um: float = _spec(0.2, "bending modulus κ (0: no bending; the result then depends on "
                                          "the mesh)", **NONNEG)
