@@ -317,6 +317,43 @@ def test_net_sideways_force_only_in_wave_optics(dual_trap):
     assert abs(dual_trap[0.0][1].net_force_pN[0]) < 1e-9  # D = 0: the same focus, no sideways force
 
 
+def test_net_forces_of_the_dual_trap_swing_with_the_radius():
+    # README: at D = 0 the wave net axial force swings between ~0.03 and ~1.3 pN as the radius changes by
+    # ±0.1 µm, and at D = 5.07 µm a sideways force between −0.1 and +0.44 pN appears (Mie resonances)
+    forces = {}
+    for d in (0.0, 5.07):
+        scene = warp_rbc.load_scene(SCENE, overrides={"trap.separation_um": d})
+        out = []
+        for a in np.linspace(RHO - 0.1, RHO + 0.1, 11):
+            s = icosphere(a, 1)
+            out.append(wave.WaveOptics(s.vertices_um, s.faces, scene.beams, N1, N2).net_force_pN())
+        forces[d] = np.array(out)
+    fz = forces[0.0][:, 2]
+    assert fz.min() < 0.05 and fz.max() > 1.2
+    fx = forces[5.07][:, 0]
+    assert fx.min() < -0.1 and 0.4 < fx.max() < 0.5
+    assert np.abs(forces[0.0][:, :2]).max() < 1e-9
+
+
+def test_focus_outside_ray_optics_is_too_weak():
+    # README: with the focus 0.5–1.5 µm outside the cell ray optics is 15–35 % low axially and 35–55 %
+    # low laterally (one 89 mW beam, level-5 mesh, 40 000 rays)
+    s = icosphere(RHO, 5)
+
+    def b(f):
+        return BeamSpec(focus_um=f, power_mW=89.0, NA=1.25, fill_factor=1.0, aperture_mapping="sine",
+                        polarization="x", rays=40_000)
+
+    tracer = OpticalTracer(s.vertices_um, s.faces, [b((0, 0, 0))], N1, N2, OpticsSpec())
+    wav = wave.WaveOptics(s.vertices_um, s.faces, [b((0, 0, 0))], N1, N2)
+    for focus, axis, lo, hi in (((0.0, 0.0, -4.5), 2, 0.15, 0.35), ((0.0, 0.0, 5.0), 2, 0.15, 0.35),
+                                ((4.5, 0.0, 0.0), 0, 0.35, 0.55), ((5.0, 0.0, 0.0), 0, 0.35, 0.55)):
+        tracer.set_beams([b(focus)])
+        wav.set_beams([b(focus)])
+        deficit = 1 - tracer.trace().net_force_pN[axis] / wav.net_force_pN()[axis]
+        assert lo < deficit < hi, (focus, deficit)
+
+
 def test_plane_wave_ratio_to_geometric_optics():
     # README: Mie Q_pr / geometric-optics Q_pr = 0.88 at x = 28 and reaches 1 only near x ≈ 40–45
     m = N2 / N1
@@ -342,9 +379,10 @@ def _axial_equilibrium_and_stiffness(force_z, lo=-1.5, hi=1.0, h=0.02):
     return z, (force_z(z + h) - force_z(z - h)) / (2 * h)
 
 
-@pytest.mark.slow
 def test_single_beam_trap_stiffness_ray_vs_wave():
-    # README: with the focus inside the sphere, the trap stiffness of ray and wave optics agree within 3 %
+    # README: with the focus inside the sphere the axial trap stiffness of ray and wave optics agree
+    # within 1 %, the lateral ones within 5 % each (wave optics is stiffer along the polarisation) and
+    # their mean within 1 %
     s = icosphere(RHO, 5)
     b0 = BeamSpec(power_mW=89.0, NA=1.25, fill_factor=1.0, aperture_mapping="sine", polarization="x", rays=40_000)
     tracer = OpticalTracer(s.vertices_um, s.faces, [b0], N1, N2, OpticsSpec())
@@ -356,9 +394,32 @@ def test_single_beam_trap_stiffness_ray_vs_wave():
         model.set_beams([b])
         return model.trace().net_force_pN if model is tracer else model.net_force_pN()
 
+    result = {}
     for model in (tracer, wav):
         z, k_z = _axial_equilibrium_and_stiffness(lambda z: at(model, (0.0, 0.0, z))[2])
         k_x = (at(model, (0.05, 0.0, z))[0] - at(model, (-0.05, 0.0, z))[0]) / 0.1
-        model.result = (z, k_z, k_x)
-    (_, kz_r, kx_r), (_, kz_w, kx_w) = tracer.result, wav.result
-    assert abs(kz_r / kz_w - 1) < 0.03 and abs(kx_r / kx_w - 1) < 0.03
+        k_y = (at(model, (0.0, 0.05, z))[1] - at(model, (0.0, -0.05, z))[1]) / 0.1
+        result[model is wav] = (z, k_z, k_x, k_y)
+    (_, kz_r, kx_r, ky_r), (_, kz_w, kx_w, ky_w) = result[False], result[True]
+    assert abs(kz_r / kz_w - 1) < 0.01
+    assert abs(kx_r / kx_w - 1) < 0.05 and abs(ky_r / ky_w - 1) < 0.05
+    assert abs((kx_r + ky_r) / (kx_w + ky_w) - 1) < 0.01
+    assert kx_w / ky_w > 1.05 and abs(kx_r / ky_r - 1) < 0.03
+
+
+def test_comparison_of_a_scene(tmp_path):
+    # the ray-vs-wave comparison of a shipped scene: consistent differences, the exact profile equals
+    # the traction at the profile's points, a figure written
+    from warp_rbc.wave_compare import compare_ray_wave, comparison_table, write_comparison_figure
+
+    scene = warp_rbc.load_scene("scenes/single_beam.toml", overrides={"cell.mesh_level": 3})
+    r = compare_ray_wave(scene)
+    assert np.allclose(r["difference"]["net_force_pN"], r["ray"]["net_force_pN"] - r["wave"]["net_force_pN"])
+    assert abs(r["difference"]["integrated_normal_stress_relative"]) < 0.05
+    assert r["size_parameters"] == [pytest.approx(28.018, abs=1e-3)] and r["n_max"] == [43]
+    prof = r["profile"]
+    assert np.all(prof["wave_exact_Pa"] > 0) and len(prof["ray_binned_Pa"]) == 72
+    lines = comparison_table(r)
+    assert any("integrated normal stress" in line for line in lines)
+    png = write_comparison_figure(r, tmp_path / "cmp.png", title="single beam")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
