@@ -1,4 +1,5 @@
-"""Closed triangle surfaces: the icosphere of a sphere scene, or any mesh file, checked.
+"""Closed triangle surfaces: the icosphere of a sphere scene, the natural biconcave cell, or any
+mesh file, checked.
 
 Every mesh the engine uses is closed (each edge shared by exactly two faces), manifold,
 consistently wound with outward normals (positive enclosed volume). Lengths in µm.
@@ -35,6 +36,71 @@ def icosphere(radius_um: float, level: int) -> Surface:
     """trimesh's icosphere: 10·4^level + 2 vertices exactly on the sphere of ``radius_um``."""
     mesh = trimesh.creation.icosphere(subdivisions=level, radius=radius_um)
     return Surface(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int32))
+
+
+#: Evans & Fung (1972): the mean shape of the normal human red cell (diameter µm, c0, c1, c2)
+EVANS_FUNG_DIAMETER_UM = 7.82
+EVANS_FUNG_COEFFICIENTS = (0.2072, 2.0026, -1.1228)
+
+
+def evans_fung_profile(alpha: np.ndarray, diameter_um: float, coefficients) -> tuple[np.ndarray, np.ndarray]:
+    """The meridian of the Evans–Fung surface, z(r) = ±(R0/2)√(1 − ρ²)(c0 + c1ρ² + c2ρ⁴), R0 = D/2,
+    ρ = r/R0 (Evans & Fung, Microvasc. Res. 4, 335 (1972)), parametrized smoothly by α ∈ [0, π]
+    with ρ = sin α: (r, z) = R0 (sin α, ½ cos α·(c0 + c1 sin²α + c2 sin⁴α)) in µm."""
+    c0, c1, c2 = coefficients
+    s2 = np.sin(alpha) ** 2
+    r0 = 0.5 * diameter_um
+    return r0 * np.sin(alpha), 0.5 * r0 * np.cos(alpha) * (c0 + c1 * s2 + c2 * s2 * s2)
+
+
+def biconcave(diameter_um: float, coefficients, level: int, axis=(0.0, 0.0, 1.0)) -> Surface:
+    """The Evans–Fung cell meshed from trimesh's icosphere: each vertex keeps its azimuth about the
+    symmetry axis, and its polar angle θ goes to the point of the meridian at the same fraction
+    θ/π of the meridian's arc length, so the rings of the icosphere are spread evenly along the
+    profile (no slivers at the rim). Symmetry axis ``axis``; centred at the origin."""
+    ico = trimesh.creation.icosphere(subdivisions=level, radius=1.0)
+    u = np.asarray(ico.vertices, dtype=np.float64)
+    theta = np.arccos(np.clip(u[:, 2], -1.0, 1.0))
+    phi = np.arctan2(u[:, 1], u[:, 0])
+    a = np.linspace(0.0, np.pi, 20001)
+    r, z = evans_fung_profile(a, diameter_um, coefficients)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(r), np.diff(z)))])
+    alpha = np.interp(theta / np.pi * s[-1], s, a)
+    r, z = evans_fung_profile(alpha, diameter_um, coefficients)
+    local = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    return Surface(local @ _frame_to(axis).T, np.asarray(ico.faces, dtype=np.int32))
+
+
+def _frame_to(axis) -> np.ndarray:
+    """A rotation taking +z to the unit vector along ``axis`` (3×3)."""
+    w = np.asarray(axis, dtype=np.float64)
+    w = w / np.linalg.norm(w)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(helper, w)
+    e1 /= np.linalg.norm(e1)
+    return np.column_stack([e1, np.cross(w, e1), w])
+
+
+def evans_fung_volume_area(diameter_um: float, coefficients) -> tuple[float, float]:
+    """Volume (µm³) and area (µm²) of the exact Evans–Fung surface, by quadrature of its meridian
+    (Pappus: V = ∫ π r² |dz|, A = ∫ 2π r ds)."""
+    from scipy.integrate import quad
+
+    def dr_dz(a):
+        h = 1e-7
+        r1, z1 = evans_fung_profile(np.array([a - h, a + h]), diameter_um, coefficients)
+        return (r1[1] - r1[0]) / (2 * h), (z1[1] - z1[0]) / (2 * h)
+
+    def vol(a):
+        r, _ = evans_fung_profile(np.array([a]), diameter_um, coefficients)
+        return np.pi * r[0] ** 2 * -dr_dz(a)[1]
+
+    def area(a):
+        r, _ = evans_fung_profile(np.array([a]), diameter_um, coefficients)
+        dr, dz = dr_dz(a)
+        return 2.0 * np.pi * r[0] * np.hypot(dr, dz)
+
+    return (float(quad(vol, 0.0, np.pi, limit=200)[0]), float(quad(area, 0.0, np.pi, limit=200)[0]))
 
 
 def load_mesh_file(path: str | Path, source: str | None = None, key: str = "cell.mesh_file") -> Surface:
@@ -180,9 +246,12 @@ def resolve_mesh_path(mesh_file: str | Path, base_dir: str | Path | None = None)
 
 def surface_of_cell(cell, base_dir: Path | None = None, source: str = "<scene>") -> Surface:
     """The rest surface a ``[cell]`` table describes (any object with ``shape``, ``radius_um``,
-    ``mesh_level`` and ``mesh_file``: geometry knows no scene code)."""
+    ``diameter_um``, ``shape_coefficients``, ``axis``, ``mesh_level`` and ``mesh_file``: geometry
+    knows no scene code)."""
     if cell.shape == "sphere":
         return icosphere(cell.radius_um, cell.mesh_level)
+    if cell.shape == "biconcave":
+        return biconcave(cell.diameter_um, cell.shape_coefficients, cell.mesh_level, cell.axis)
     return load_mesh_file(resolve_mesh_path(cell.mesh_file, base_dir), source=source, key="cell.mesh_file")
 
 

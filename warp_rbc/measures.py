@@ -133,6 +133,40 @@ def smooth_extents_um(vertices_um: np.ndarray, degree: int = FIT_DEGREE) -> dict
     }
 
 
+#: the smooth fit describes a surface only if it is star-shaped about its volume centroid with
+#: every face's normal within this angle of the radial direction, and its radius varies by at most
+#: this ratio (a near-sphere): r(θ, φ) is then single-valued and resolved by degree 12
+SMOOTH_MAX_NORMAL_ANGLE_DEG = 60.0
+SMOOTH_MAX_RADIUS_RATIO = 2.0
+
+
+def smooth_fit_applies(vertices_um: np.ndarray, faces: np.ndarray) -> bool:
+    """True when the spherical-harmonic extents are valid for this shape (the rule above); False
+    for the biconcave cell (radius ratio ≈ 10) or any surface a ray from the centroid crosses twice."""
+    from .geometry import face_normals_areas, volume_centroid_um
+
+    v = np.asarray(vertices_um, dtype=np.float64)
+    c = volume_centroid_um(v, faces)
+    n, _ = face_normals_areas(v, faces)
+    d = v[faces].mean(axis=1) - c
+    cos = np.einsum("ij,ij->i", n, d) / np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+    r = np.linalg.norm(v - c, axis=1)
+    return bool(cos.min() > np.cos(np.radians(SMOOTH_MAX_NORMAL_ANGLE_DEG))
+                and r.max() <= SMOOTH_MAX_RADIUS_RATIO * r.min())
+
+
+def extents_um(vertices_um: np.ndarray, smooth: bool) -> dict:
+    """The extents of :func:`smooth_extents_um` when ``smooth`` (decide once per run, on the rest
+    shape, with :func:`smooth_fit_applies`), else the vertex extents under the same keys;
+    ``extent_measure`` says which ("smooth-fit" or "vertices")."""
+    if smooth:
+        return {**smooth_extents_um(vertices_um), "extent_measure": "smooth-fit"}
+    raw = vertex_extents_um(vertices_um)
+    out = {"major_axis_um": float(raw[0]), "minor_axis_um": float(raw[1]), "z_extent_um": float(raw[2])}
+    out.update({f"{k[:-3]}_vertices_um": v for k, v in out.items()})
+    return {**out, "fit_degree": None, "fit_rms_um": None, "extent_measure": "vertices"}
+
+
 def vertex_extents_um(vertices_um: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices_um, dtype=np.float64)
     return v.max(axis=0) - v.min(axis=0)

@@ -85,10 +85,16 @@ def unit_of(name: str, meta: dict | None = None) -> str:
 
 @dataclass(frozen=True)
 class CellSpec:
-    shape: str = _spec("sphere", "rest shape: an icosphere of radius_um, or the closed surface in mesh_file",
-                       choices=("sphere", "mesh"))
+    shape: str = _spec("sphere", "rest shape: an icosphere of radius_um, the natural biconcave cell "
+                       "(Evans–Fung), or the closed surface in mesh_file", choices=("sphere", "biconcave", "mesh"))
     radius_um: float = _spec(3.554, "radius of the sphere (the swollen cell; the paper's normal cell 3.554 µm)",
                              **_between(0.1, 100.0))
+    diameter_um: float = _spec(7.82, "biconcave: diameter D0 of the Evans–Fung surface (normal human cell 7.82 µm)",
+                               **_between(0.2, 200.0))
+    shape_coefficients: Vec3 = _spec((0.2072, 2.0026, -1.1228), "biconcave: Evans–Fung c0, c1, c2 of the "
+                                     "half-thickness (D0/4)√(1−ρ²)(c0 + c1ρ² + c2ρ⁴) (normal human cell)", unit="1")
+    axis: Vec3 = _spec((0.0, 0.0, 1.0), "biconcave: the symmetry axis (the disc's normal)",
+                       check=lambda v: math.hypot(*v) > 0, allowed="a non-zero vector")
     mesh_level: int = _spec(4, "icosphere subdivisions: 10·4^level + 2 vertices (level 6: 40 962)",
                             **_between(1, 6, integer=True))
     mesh_file: str | None = _spec(None, "closed, outward-wound .obj/.stl/.ply surface in µm, relative to the "
