@@ -75,7 +75,8 @@ def single_beam_table():
     tracer = OpticalTracer(s.vertices_um, s.faces, [beam((0, 0, 0))], 1.335, 1.378, OpticsSpec())
     wav = WaveOptics(s.vertices_um, s.faces, [beam((0, 0, 0))], 1.335, 1.378)
     rows = []
-    for focus in [(0, 0, z) for z in (-5.0, -4.5, -4.0, -2.0, 2.0, 4.0, 4.5, 5.0)] + [(x, 0, 0) for x in (4.0, 4.5, 5.0)]:
+    foci = [(0, 0, z) for z in (-5.0, -4.5, -4.0, -2.0, 2.0, 4.0, 4.5, 5.0)] + [(x, 0, 0) for x in (4.0, 4.5, 5.0)]
+    for focus in foci:
         tracer.set_beams([beam(focus)])
         wav.set_beams([beam(focus)])
         fr, fw = tracer.trace().net_force_pN, wav.net_force_pN()

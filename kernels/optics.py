@@ -175,7 +175,8 @@ def trace_rays(
             acc = wp.vec3(0.0)
             for k in range(RING_SAMPLES):
                 ang = float(k) * (6.2831853 / float(RING_SAMPLES))
-                q_ring = wp.mesh_query_ray(mesh, o + (4.0 * offset_um) * (wp.cos(ang) * ra + wp.sin(ang) * rb), d, max_t_um)
+                o_ring = o + (4.0 * offset_um) * (wp.cos(ang) * ra + wp.sin(ang) * rb)
+                q_ring = wp.mesh_query_ray(mesh, o_ring, d, max_t_um)
                 if q_ring.result:
                     n_ring = wp.normalize(q_ring.normal)
                     if (wp.dot(n_ring, d) <= 0.0) == entering:

@@ -190,7 +190,8 @@ def field_components(theta, phi, n_max: int, coef_n: np.ndarray, coef_m: np.ndar
             fr = 1j * np.sqrt(k * (k + 1)) * radial_r[k] * a * s_p
             ft = norm[k] * radial_t[k] * a
             fm = norm[k] * radial_m[k] * b
-            terms = (mat(fr, pk), mat(-fm * s_u, uk) + mat(1j * ft * s_p, tk), mat(-1j * fm * s_p, tk) + mat(-ft * s_u, uk))
+            terms = (mat(fr, pk), mat(-fm * s_u, uk) + mat(1j * ft * s_p, tk),
+                     mat(-1j * fm * s_p, tk) + mat(-ft * s_u, uk))
             if n_phi is None:
                 phase = np.exp(1j * m * phi)
                 for o, term in zip(out, terms):

@@ -119,7 +119,8 @@ def mode_functions(theta: np.ndarray, n_max: int) -> tuple[np.ndarray, np.ndarra
 
 
 def beam_shape_coefficients(beam, n_medium: float, center_um, n_max: int, p_aperture: np.ndarray,
-                            power_mW: float, quadrature: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+                            power_mW: float,
+                            quadrature: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(a_nm, b_nm) in V/m, beam frame (its axis +z, see ``beams.beam_frame``), about
     ``center_um``, of one coherent part of ``beam`` with aperture polarisation ``p_aperture`` and
     ``power_mW``."""
@@ -177,7 +178,8 @@ class SphereWave:
     """A lossless sphere (radius µm, indices) at one vacuum wavelength (nm), to multipole order
     ``n_max`` (default: Wiscombe's rule for x = k₁a, ``mie.wiscombe_order``)."""
 
-    def __init__(self, radius_um: float, n_medium: float, n_cell: float, wavelength_nm: float, n_max: int | None = None):
+    def __init__(self, radius_um: float, n_medium: float, n_cell: float, wavelength_nm: float,
+                 n_max: int | None = None):
         self.radius_um, self.n_medium, self.n_cell = float(radius_um), float(n_medium), float(n_cell)
         self.wavelength_nm = float(wavelength_nm)
         self.k_per_um = 2 * np.pi * self.n_medium / (self.wavelength_nm * 1e-3)

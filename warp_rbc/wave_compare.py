@@ -95,7 +95,8 @@ def comparison_table(result: dict) -> list[str]:
         f"multipole order {', '.join(str(n) for n in result['n_max'])}",
         f"{'':28s}{'ray':>26s}{'wave':>26s}",
         f"{'net force (pN)':28s}{fmt(r['net_force_pN']):>26s}{fmt(w['net_force_pN']):>26s}",
-        f"{'integrated normal stress':28s}{r['integrated_normal_stress_pN']:>23.3f} pN{w['integrated_normal_stress_pN']:>23.3f} pN"
+        f"{'integrated normal stress':28s}{r['integrated_normal_stress_pN']:>23.3f} pN"
+        f"{w['integrated_normal_stress_pN']:>23.3f} pN"
         f"   ({100 * d['integrated_normal_stress_relative']:+.2f} %)",
         f"{'peak face traction':28s}{r['peak_traction_Pa']:>23.3f} Pa{w['peak_traction_Pa']:>23.3f} Pa",
         f"{'analytic major axis (x)':28s}{r['major_axis_um']:>23.4f} um{w['major_axis_um']:>23.4f} um"
@@ -118,7 +119,8 @@ def write_comparison_figure(result: dict, path: str | Path, title: str = "") -> 
     ax[0].plot(prof["psi_deg"], prof["wave_exact_Pa"], "-", color="C1", lw=1.2, label="wave (GLMT), exact")
     ax[0].plot(prof["wave_binned_psi_deg"], prof["wave_binned_Pa"], "s", ms=3.5, color="C1", mfc="none",
                label="wave, faces near y = 0")
-    ax[0].plot(prof["ray_binned_psi_deg"], prof["ray_binned_Pa"], "o", ms=3.5, color="C0", label="ray, faces near y = 0")
+    ax[0].plot(prof["ray_binned_psi_deg"], prof["ray_binned_Pa"], "o", ms=3.5, color="C0",
+               label="ray, faces near y = 0")
     ax[0].set_xlabel("angle in the x–z plane, atan2(x, z) (deg)")
     ax[0].set_ylabel("normal traction (Pa)")
     ax[0].set_xlim(-180, 180)
