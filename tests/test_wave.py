@@ -410,7 +410,8 @@ def test_single_beam_trap_stiffness_ray_vs_wave():
 def test_comparison_of_a_scene(tmp_path):
     # the ray-vs-wave comparison of a shipped scene: consistent differences, the exact profile equals
     # the traction at the profile's points, a figure written
-    from warp_rbc.wave_compare import compare_ray_wave, comparison_table, write_comparison_figure
+    from warp_rbc.io import atomic_write_json
+    from warp_rbc.wave_compare import compare_ray_wave, comparison_summary, comparison_table, write_comparison_figure
 
     scene = warp_rbc.load_scene("scenes/single_beam.toml", overrides={"cell.mesh_level": 3})
     r = compare_ray_wave(scene)
@@ -421,5 +422,6 @@ def test_comparison_of_a_scene(tmp_path):
     assert np.all(prof["wave_exact_Pa"] > 0) and len(prof["ray_binned_Pa"]) == 72
     lines = comparison_table(r)
     assert any("integrated normal stress" in line for line in lines)
+    atomic_write_json(tmp_path / "compare.json", comparison_summary(r))
     png = write_comparison_figure(r, tmp_path / "cmp.png", title="single beam")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -47,10 +47,11 @@ def _profile(vertices_um, faces, face_traction_Pa, center_um) -> tuple[np.ndarra
     return 0.5 * (edges[1:] + edges[:-1]), np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
-def compare_ray_wave(scene, device: str = "cpu", n_max: int | None = None) -> dict:
+def compare_ray_wave(scene, device: str = "cpu", n_max: int | None = None, surface=None) -> dict:
     """Ray and wave stress of ``scene`` on its rest sphere and the analytic deformation of each.
+    ``surface``: the rest surface when already built (default: ``surface_of_cell(scene.cell)``).
     Raises ``SceneError`` (key ``optics.model``) when the cell is not a sphere."""
-    surf = surface_of_cell(scene.cell)
+    surf = surface if surface is not None else surface_of_cell(scene.cell)
     v, f = surf.vertices_um, surf.faces
     n1, n2 = scene.medium.refractive_index, scene.cell.refractive_index
     wav = WaveOptics(v, f, scene.beams, n1, n2, scene.optics, center_um=None, n_max=n_max)
@@ -84,6 +85,16 @@ def compare_ray_wave(scene, device: str = "cpu", n_max: int | None = None) -> di
     }
     result["rest_vertices_um"], result["faces"] = v, f
     return result
+
+
+def comparison_summary(result: dict) -> dict:
+    """The comparison without its per-vertex arrays and profile (for summary.json)."""
+    keep = ("net_force_pN", "integrated_normal_stress_pN", "peak_traction_Pa", "untraced_power_fraction",
+            "wall_time_s", "major_axis_um", "minor_axis_um", "z_extent_um")
+    out = {name: {k: result[name][k] for k in keep} for name in ("ray", "wave")}
+    out["difference"] = dict(result["difference"])
+    out["size_parameters"], out["n_max"] = result["size_parameters"], result["n_max"]
+    return out
 
 
 def comparison_table(result: dict) -> list[str]:
