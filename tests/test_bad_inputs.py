@@ -112,7 +112,7 @@ CASES = [
     ("fit-data-missing", "fit", None, ["--data", "{dir}/nodata.csv"], "nodata.csv"),
     ("fit-param", "fit", None, ["--data", "{dir}/data.csv", "--params", "cell.nokey"], "cell.nokey"),
     ("sweep-path", "sweep", None, ["--param", "title", "--values", "../../../../../x"],
-     "--values:../../../../../x: the run's folder"),
+     "--values:../../../../../x: not a number"),
     ("sweep-word", "sweep", None, ["--param", "title", "--values", "../../../x"], "--values:../../../x: not a number"),
     ("sweep-value", "sweep", None, ["--param", "cell.mesh_level", "--values", "1,9"],
      "(--set cell.mesh_level):cell.mesh_level: 9 is out of range"),

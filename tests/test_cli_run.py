@@ -106,7 +106,10 @@ def test_interrupted_run_leaves_readable_files(tmp_path):
     assert len(frames) >= 4
     rows = (out / "history.csv").read_text().splitlines()
     assert rows[0].startswith(HISTORY_HEADER) and len(rows) >= 3
-    assert not (out / "summary.json").exists()  # the run never finished
+    summary = json.loads((out / "summary.json").read_text())  # the run never finished: a partial summary
+    assert summary["partial"] is True and summary["stopped"] is None  # killed by SIGKILL: no time to say why
+    assert summary["steps"] == int(rows[-1].split(",")[0]) and summary["history_rows"] == len(rows) - 1
+    assert summary["usd_frames"] == len(frames) == len(rows) - 1
 
 
 def test_sweep_writes_csv_and_plot(tmp_path, capsys):

@@ -229,7 +229,11 @@ def test_save_is_atomic_and_checkpoints_survive_sigkill(tmp_path):
     assert stage.GetRootLayer().customLayerData["version"] == "9.9.9"
     # a save cut short leaves only hidden temporaries beside the target (ours, or USD's own inside it)
     leftovers = [f for f in os.listdir(out) if f != "cell.usdc"]
-    assert all(f.startswith(".cell.usdc.") for f in leftovers), leftovers
+    assert all(f.startswith(".wrbc-tmp.") and ".cell.usdc." in f for f in leftovers), leftovers
+    from warp_rbc.io import remove_temporaries
+
+    remove_temporaries(out)  # what the next writer of the folder does: the killed writer's are gone
+    assert os.listdir(out) == ["cell.usdc"]
     again = UsdRecorder(target, SURFACE.faces)  # a new run writes over it
     again.add_frame(0.0, deformed(0))
     again.save()

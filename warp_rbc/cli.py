@@ -1,6 +1,8 @@
 """``warp-rbc``: the command line. The only place where errors become messages and exit codes:
-status 2 for a bad scene, override, option or input file (one line on stderr, nothing written),
-3 for a numerical instability, 130 when interrupted. Every scene, ``--set`` and option is
+status 2 for a bad scene, override, option or input file (one line on stderr, nothing written;
+also an output folder another live run is writing), 3 for a numerical instability, 4 when an
+output cannot be written (a full disk, a file-size limit: one line; the files already there still
+agree with each other), 130 when interrupted (SIGINT), 143 when terminated (SIGTERM). Every scene, ``--set`` and option is
 checked before Warp (or anything else heavy) is imported: the command functions import their
 engines only after validation."""
 
@@ -9,7 +11,9 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from . import __version__
@@ -33,9 +37,17 @@ examples:
   warp-rbc sweep scenes/paper_dual_trap_normal.toml --param trap.separation_um --values 2.54,5.07
   warp-rbc fit scenes/fit_example.toml --data scenes/fit_example_data.csv
   warp-rbc bench scenes/dual_trap_dynamic.toml --quick
+  warp-rbc export runs/dual_trap_dynamic --format vtk     (then open export/cell.pvd in ParaView)
+
+outputs of run (runs/<scene>/): summary.json, history.csv, cell.usdc (USD animation), cell.png
+(the final shape, no viewer needed), history.png, scene.toml. summary.json is "partial": true
+until the run ends and says why a run stopped. "major axis" is the largest extent of the shape
+in the x-y plane (the beams' plane); z_extent_um is along the beams. peak_traction_Pa is the
+traction averaged over a 1 um radius disc (per-vertex maximum: peak_vertex_traction_Pa).
 
 exit status: 0 done; 2 bad scene, option or input file (one line naming file and key, nothing
-written); 3 numerical instability (names the step and cause); 130 interrupted.
+written), or an output folder another live run is writing; 3 numerical instability (names the
+step and cause); 4 an output could not be written (disk full); 130 interrupted; 143 terminated.
 Run 'warp-rbc COMMAND --help' for the options of a command."""
 
 DEVICE_FORMS = "cpu, cuda, cuda:N"
@@ -101,7 +113,11 @@ def cmd_forces(args) -> int:
     from .io import atomic_write_json, atomic_write_npz, write_resolved_scene
     from .optics import OpticalTracer
 
+    from .io import OutputFolder
+    from .recorder import TRACTION_SMOOTHING_RADIUS_UM, smoothed_traction_Pa
+
     surface = surface_of_cell(scene.cell, path.parent, str(path))
+    folder = OutputFolder(out, "forces").__enter__()  # released when the process ends
     start = time.perf_counter()
     optics_args = (surface.vertices_um, surface.faces, scene.beams, scene.medium.refractive_index,
                    scene.cell.refractive_index, scene.optics)
@@ -121,7 +137,11 @@ def cmd_forces(args) -> int:
         "untraced_power_fraction": result.untraced_power_fraction,
         "rays_traced": result.rays_traced,
         "interface_events": result.interface_events,
-        "peak_traction_Pa": float(result.face_traction_Pa.max()) if len(result.face_traction_Pa) else 0.0,
+        "peak_traction_Pa": float(smoothed_traction_Pa(surface.vertices_um, surface.faces,
+                                                       result.vertex_traction_Pa).max()),
+        "traction_smoothing_radius_um": TRACTION_SMOOTHING_RADIUS_UM,
+        "peak_face_traction_Pa": float(result.face_traction_Pa.max()) if len(result.face_traction_Pa) else 0.0,
+        "peak_vertex_traction_Pa": float(result.vertex_traction_Pa.max()),
         "mesh_vertices": surface.n_vertices,
         "mesh_faces": surface.n_faces,
         "wall_time_s": wall,
@@ -136,12 +156,14 @@ def cmd_forces(args) -> int:
 
         traction_figure(surface.vertices_um, surface.faces, result.vertex_traction_Pa, out / "traction.png",
                         title=scene.title, beams=scene.beams)
+    folder.release()
     if not args.quiet:
         f = result.net_force_pN
         how = ("Lorenz–Mie stress" if scene.optics.model == "wave" else
                f"{result.rays_traced} rays, {result.interface_events} events")
         print(f"{scene.title}: {how}, "
-              f"net force ({f[0]:.4g}, {f[1]:.4g}, {f[2]:.4g}) pN, peak traction {summary['peak_traction_Pa']:.4g} Pa, "
+              f"net force ({f[0]:.4g}, {f[1]:.4g}, {f[2]:.4g}) pN, peak traction {summary['peak_traction_Pa']:.4g} Pa "
+              f"(over a {TRACTION_SMOOTHING_RADIUS_UM:g} µm radius; one vertex: {summary['peak_vertex_traction_Pa']:.4g} Pa), "
               f"untraced {result.untraced_power_fraction:.2e}; wrote {out}/")
     return 0
 
@@ -156,9 +178,11 @@ def cmd_run(args) -> int:
     result = sim.run(out_dir=out, quiet=args.quiet)
     if not args.quiet:
         s = result.summary
-        print(f"{scene.title}: major axis {s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), "
-              f"z extent {s['z_extent_um']:.4f} µm, converged={s['converged']} after {s['steps']} steps; "
-              f"wrote {out}/")
+        longer = " (longer than the major axis)" if s["z_extent_um"] > s["major_axis_um"] else ""
+        print(f"{scene.title}: major axis {s['major_axis_um']:.4f} µm (largest extent in the x–y plane; "
+              f"{s['deformation_percent']:+.2f} %), z extent {s['z_extent_um']:.4f} µm{longer}, "
+              f"converged={s['converged']} after {s['steps']} steps"
+              + ("" if s["converged"] else f" ({s['stopped']})") + f"; wrote {out}/")
         fit = s.get("relaxation")
         if fit and "tau_s" in fit:
             taus = ", ".join(f"{t * 1e3:.4g} ± {e * 1e3:.2g} ms" for t, e in zip(fit["tau_s"], fit["tau_err_s"]))
@@ -271,6 +295,23 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    """A run's frames as per-frame meshes (PLY, OBJ, or VTK XML with a ParaView .pvd)."""
+    run = Path(args.run)
+    if not run.exists():
+        raise SceneError(str(run), "", "no such run folder", "a folder written by warp-rbc run")
+    stage = run / "cell.usdc" if run.is_dir() else run
+    if not stage.is_file():
+        raise SceneError(str(run), "cell.usdc", "no USD stage in the folder", "a run written with output.usd = true")
+    out = check_out_dir(Path(args.out) if args.out else stage.parent / "export")
+    from .export import export_run
+
+    folder = export_run(run, args.format, out)
+    if not args.quiet:
+        print(f"wrote {folder}/" + (" (open cell.pvd in ParaView)" if args.format == "vtk" else ""))
+    return 0
+
+
 EXECUTOR_HELP = "where the independent runs go: local[:N] (N processes; local:1 in-process) or dask:ADDRESS"
 
 
@@ -319,14 +360,38 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="the small study (a few minutes); same as --size quick")
     bench.add_argument("--size", choices=["full", "quick", "tiny"], default="full",
                        help="how many and how fine the runs are (default full; tiny: a smoke test in seconds)")
+    export = sub.add_parser("export", help="a run's frames as meshes: PLY, OBJ or VTK (+ a ParaView .pvd)")
+    export.add_argument("run", help="a run folder (or its cell.usdc)")
+    export.add_argument("--format", required=True, choices=["ply", "obj", "vtk"],
+                        help="ply (traction per vertex), obj (geometry only) or vtk (.vtu frames and cell.pvd)")
+    export.add_argument("--out", help="output folder (default RUN/export/)")
+    export.add_argument("--quiet", action="store_true", help="no message")
     return parser
 
 
-COMMANDS = {"run": cmd_run, "forces": cmd_forces, "sweep": cmd_sweep, "fit": cmd_fit, "bench": cmd_bench}
+COMMANDS = {"run": cmd_run, "forces": cmd_forces, "sweep": cmd_sweep, "fit": cmd_fit, "bench": cmd_bench,
+            "export": cmd_export}
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the run is, so that it writes its partial summary like an interrupt."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def _output_error(exc: OSError) -> str:
+    where = exc.filename if exc.filename else "an output file"
+    what = exc.strerror or str(exc)
+    return f"warp-rbc: error: cannot write {where}: {what}"
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return COMMANDS[args.command](args)
     except SceneError as exc:
@@ -335,9 +400,17 @@ def main(argv: list[str] | None = None) -> int:
     except InstabilityError as exc:
         print(f"warp-rbc: {exc}", file=sys.stderr)
         return 3
-    except KeyboardInterrupt:
-        print("warp-rbc: interrupted; files written so far are complete", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        how = "terminated" if isinstance(exc, Terminated) else "interrupted"
+        print(f"warp-rbc: {how}; the files written so far are complete and agree (summary.json: \"partial\": true)",
+              file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
+    except OSError as exc:
+        print(_output_error(exc), file=sys.stderr)
+        return 4
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from .io import atomic_write  # noqa: E402
 
 
 def save(fig, path: str | Path) -> Path:
-    out = atomic_write(path, lambda p: fig.savefig(p, dpi=130, bbox_inches="tight"))
+    out = atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=130, bbox_inches="tight"))
     plt.close(fig)
     return out
 

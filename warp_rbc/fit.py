@@ -46,6 +46,14 @@ DEFAULT_XTOL = 1e-5
 # the fit ends when the next Gauss–Newton step is below this fraction of every standard error: the
 # forward-difference Jacobian (DEFAULT_DIFF_STEP) alone moves that step by ~2 % of σ near the optimum
 DEFAULT_STEP_TOLERANCE = 0.05
+# limits of a data file, with their reasons: each distinct separation is one forward run in every
+# pass of the fit (≈ 2–10 s each at the balanced preset), so more than MAX_SEPARATIONS would run
+# for hours; repeated measurements at a separation cost nothing but are capped at MAX_DATA_ROWS
+# (a curve of a few cells' repeats); lengths are µm, and a cell is a few µm across, so a length
+# beyond MAX_LENGTH_UM is a unit mistake (nm or m), not a measurement
+MAX_DATA_ROWS = 1000
+MAX_SEPARATIONS = 64
+MAX_LENGTH_UM = 100.0
 # what fit.json records of each forward run
 RUN_RECORD_KEYS = ("major_axis_um", "converged", "warm_start", "retried_cold", "steps", "retraces", "wall_time_s")
 
@@ -98,6 +106,10 @@ def load_data(path: str | Path) -> FitData:
         if name not in header:
             raise SceneError(src, f"line {header_line}, column {name}", "missing column", allowed)
     columns: dict[str, list[float]] = {name: [] for name in header}
+    if len(lines) - 1 > MAX_DATA_ROWS:
+        raise SceneError(src, f"row {MAX_DATA_ROWS + 1} (line {lines[MAX_DATA_ROWS + 1][0]})",
+                         f"{len(lines) - 1} data rows, more than the limit of {MAX_DATA_ROWS}",
+                         f"at most {MAX_DATA_ROWS} rows (repeats at one separation: average them)")
     for row, (lineno, line) in enumerate(lines[1:], start=1):
         cells = [c.strip() for c in next(csv.reader([line]))]
         where = f"row {row} (line {lineno})"
@@ -116,9 +128,17 @@ def load_data(path: str | Path) -> FitData:
             if name in ("major_axis_um", "std_um") and value <= 0:
                 what = "negative length" if value < 0 else "zero"
                 raise SceneError(src, key, f"{what} {value:g} µm", f"{name} > 0")
+            if value > MAX_LENGTH_UM:
+                raise SceneError(src, key, f"{value:g} µm is out of range (a cell is a few µm; a unit mistake?)",
+                                 f"0..{MAX_LENGTH_UM:g} µm")
             columns[name].append(value)
     if not columns["separation_um"]:
         raise SceneError(src, f"line {header_line}", "a header but no data rows", "one row per separation")
+    distinct = np.unique(columns["separation_um"])
+    if len(distinct) > MAX_SEPARATIONS:
+        raise SceneError(src, "column separation_um", f"{len(distinct)} distinct separations, more than the limit of "
+                         f"{MAX_SEPARATIONS} (each is a forward run in every pass of the fit)",
+                         f"at most {MAX_SEPARATIONS} separations")
     std = np.asarray(columns["std_um"], dtype=float) if "std_um" in columns else None
     return FitData(np.asarray(columns["separation_um"], dtype=float), np.asarray(columns["major_axis_um"], dtype=float),
                    std, src, tuple(comments))

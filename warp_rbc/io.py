@@ -1,43 +1,210 @@
-"""Atomic output files: every file is written to a temporary sibling and renamed into place, so a
-reader (or an interrupted run) only ever sees a complete old or a complete new file."""
+"""Output files and folders.
+
+Every file is written to a temporary sibling (``.wrbc-tmp.<pid>.<name>.<random><suffix>``) and
+renamed into place, so a reader (or an interrupted run) only ever sees a complete old or a
+complete new file. :func:`atomic_write_many` writes several temporaries first and renames them
+together, so files that describe one moment (history.csv, cell.usdc, summary.json) agree after a
+failure at any point but the renames themselves (microseconds). A temporary left behind by a
+killed process (kill -9 while a file was being written) is removed by the next writer that takes
+the folder's lock (:class:`OutputFolder`); a full disk or a file-size limit removes the
+temporaries and leaves the previous files in place."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
+import fcntl
 import io
 import json
 import math
 import os
+import re
+import socket
 import tempfile
+import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterable
 
 import numpy as np
 import tomli_w
+
+from .errors import SceneError
+
+#: every temporary output file carries this mark in its name (USD's own sibling temporaries too)
+TEMP_MARK = ".wrbc-tmp."
+#: the lock file of an output folder (flock: released by the kernel when its holder dies)
+LOCK_NAME = ".warp_rbc.lock"
+#: files a run or a forces evaluation writes; a new run into a folder removes the earlier run's
+#: ones first (nothing else in the folder is touched), so a folder never mixes two runs
+RUN_OUTPUTS = ("summary.json", "history.csv", "cell.usdc", "scene.toml", "history.png", "relaxation.png",
+               "cell.png", "cell.gif", "forces.npz", "traction.png")
+
+
+def _temp_path(path: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(prefix=f"{TEMP_MARK}{os.getpid()}.{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def _fill(path: Path, tmp: Path, write: Callable[[Path], None], mode: int) -> None:
+    write(tmp)
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.chmod(tmp, mode)  # mkstemp files are private (0600)
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp_path)`` on a temporary file beside ``path``, flush it to disk, give it the
     mode an ordinary new file gets (or the mode ``path`` has), then rename it onto ``path``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    mode = _file_mode(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
+    return atomic_write_many([(path, write)])[0]
+
+
+def atomic_write_many(items: Iterable[tuple[str | Path, Callable[[Path], None]]]) -> list[Path]:
+    """Write every ``(path, write)`` to its temporary first, then rename them all into place: an
+    error (a full disk, a signal) before the renames leaves every old file as it was."""
+    items = [(Path(p), w) for p, w in items]
+    temps: list[Path] = []
     try:
-        write(tmp_path)
-        fd = os.open(tmp_path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.chmod(tmp_path, mode)  # mkstemp files are private (0600)
-        os.replace(tmp_path, path)
+        for path, write in items:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            mode = _file_mode(path)
+            temps.append(_temp_path(path))
+            try:
+                _fill(path, temps[-1], write, mode)
+            except OSError as exc:
+                if exc.filename is None or TEMP_MARK in str(exc.filename):
+                    raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+                raise
+        for (path, _), tmp in zip(items, temps):
+            os.replace(tmp, path)
     finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
-    return path
+        for tmp in temps:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            _remove_siblings_of(tmp)
+    return [p for p, _ in items]
+
+
+def _remove_siblings_of(tmp: Path) -> None:
+    """USD writes through its own temporary sibling of the path it is given; a failed write can
+    leave it behind."""
+    with contextlib.suppress(OSError):
+        for p in tmp.parent.iterdir():
+            if p.name != tmp.name and tmp.name in p.name:
+                p.unlink()
+
+
+def is_temporary(name: str) -> bool:
+    return TEMP_MARK in name
+
+
+def remove_temporaries(folder: str | Path, only_dead: bool = True) -> list[str]:
+    """Remove the temporaries under ``folder`` (recursively) whose writing process is gone (all
+    of them with ``only_dead=False``); returns their names."""
+    removed = []
+    folder = Path(folder)
+    if not folder.is_dir():
+        return removed
+    for p in folder.rglob(f"*{TEMP_MARK}*"):
+        m = re.search(re.escape(TEMP_MARK) + r"(\d+)\.", p.name)
+        if only_dead and m and _alive(int(m.group(1))):
+            continue
+        with contextlib.suppress(OSError):
+            p.unlink()
+            removed.append(p.name)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+class OutputFolder:
+    """Exclusive use of an output folder while a run writes it (``with OutputFolder(path):``).
+
+    The folder (and its parents) is created; ``.warp_rbc.lock`` inside it is locked with
+    ``flock`` (the kernel releases it when the holder exits or is killed, so a stale lock never
+    blocks), names the holder (pid, host, start time) and is removed at the end. A second writer
+    gets a SceneError on ``--out`` naming the live one. With the lock held, temporaries that
+    killed writers left behind are removed and, when ``fresh`` and the folder holds an earlier
+    run's summary.json, the outputs of that run (:data:`RUN_OUTPUTS`
+    and ``export/``; nothing else) so the folder never mixes two runs."""
+
+    def __init__(self, path: str | Path, what: str = "run", fresh: bool = True):
+        self.path = Path(path)
+        self.what = what
+        self.fresh = fresh
+        self._fd: int | None = None
+
+    def __enter__(self) -> "OutputFolder":
+        self.path.mkdir(parents=True, exist_ok=True)
+        earlier_run = _written_by_a_run(self.path)  # only a folder warp_rbc wrote before is cleaned
+        lock = self.path / LOCK_NAME
+        while True:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                holder = os.pread(fd, 400, 0).decode("utf-8", "replace").strip() or "another process"
+                os.close(fd)
+                if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    raise SceneError("--out", str(self.path), f"another run is writing this folder ({holder})",
+                                     "a different --out, or wait until that run ends") from None
+                raise
+            try:  # the holder before us may have removed the file between our open and our lock
+                same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        self._fd = fd
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{self.what}, pid {os.getpid()} on {socket.gethostname()}, since "
+                      f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n".encode(), 0)
+        remove_temporaries(self.path, only_dead=False)
+        if self.fresh and earlier_run:
+            for name in RUN_OUTPUTS:
+                with contextlib.suppress(FileNotFoundError, IsADirectoryError):
+                    (self.path / name).unlink()
+            export = self.path / "export"
+            if export.is_dir():
+                import shutil
+
+                shutil.rmtree(export, ignore_errors=True)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def release(self) -> None:
+        """Remove the lock file and drop the lock (a run that is killed leaves the file, unlocked)."""
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self.path / LOCK_NAME)
+            os.close(self._fd)  # closing drops the flock
+            self._fd = None
+
+
+def _written_by_a_run(folder: Path) -> bool:
+    """True when ``folder`` holds the summary.json of an earlier warp-rbc run or evaluation."""
+    try:
+        with open(folder / "summary.json", encoding="utf-8", errors="replace") as fh:
+            return '"warp_rbc_version"' in fh.read(1 << 20)
+    except OSError:
+        return False
 
 
 def _file_mode(path: Path) -> int:
@@ -51,7 +218,11 @@ def _file_mode(path: Path) -> int:
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
-    return atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+    return atomic_write(path, text_writer(text))
+
+
+def text_writer(text: str) -> Callable[[Path], None]:
+    return lambda p: p.write_text(text, encoding="utf-8")
 
 
 def to_jsonable(value: Any) -> Any:
@@ -69,19 +240,28 @@ def to_jsonable(value: Any) -> Any:
     return value
 
 
-def atomic_write_json(path: str | Path, data: dict[str, Any]) -> Path:
+def json_text(data: dict[str, Any]) -> str:
     """Strict JSON: NaN and ±inf are written as null (``allow_nan=False`` refuses any left over)."""
-    return atomic_write_text(path, json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
+    return json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n"
 
 
-def atomic_write_csv(path: str | Path, header: list[str], rows) -> Path:
-    """A CSV with ``header`` and one line per row (sequences of numbers or strings)."""
+def atomic_write_json(path: str | Path, data: dict[str, Any]) -> Path:
+    return atomic_write_text(path, json_text(data))
+
+
+def csv_text(header: list[str], rows) -> str:
+    """A CSV with ``header`` and one line per row (sequences of numbers or strings; non-finite
+    floats as empty cells)."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(header)
     for row in rows:
         writer.writerow([_cell(x) for x in row])
-    return atomic_write_text(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def atomic_write_csv(path: str | Path, header: list[str], rows) -> Path:
+    return atomic_write_text(path, csv_text(header, rows))
 
 
 def _cell(x):

@@ -1,6 +1,9 @@
-"""What a run leaves behind while it runs: history rows and USD frames, written atomically at
-every checkpoint (``output.checkpoint_every`` rows) and at the end, so that an interrupted run
-leaves a readable ``history.csv`` and ``cell.usdc`` with everything recorded so far."""
+"""What a run leaves behind while it runs: history rows and USD frames, and at every checkpoint
+(``output.checkpoint_every`` rows), on an interrupt, an instability and at the end the three
+files that describe one moment — ``history.csv``, ``cell.usdc`` and ``summary.json`` — written
+together (:func:`warp_rbc.io.atomic_write_many`), so that they agree on the last recorded step
+whatever stops the run. Between checkpoints summary.json is marked ``"partial": true`` and holds
+what is known (the last row, why the run stopped when it did)."""
 
 from __future__ import annotations
 
@@ -9,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from . import measures
-from .io import atomic_write_csv
+from .io import atomic_write_many, csv_text, json_text, text_writer
 from .progress import Progress
 
 #: ``mode_amplitude``: the shape's displacement from rest projected on its displacement at the
@@ -19,6 +22,33 @@ HISTORY_COLUMNS = ["step", "time_s", "major_axis_um", "minor_axis_um", "z_extent
                    "retraces", "pressure_Pa", "elastic_energy_pN_um", "mode_amplitude"]
 
 FRAMES_PER_SECOND = 24.0
+#: radius (µm) of the surface disc the quoted peak traction is averaged over (area π r² ≈ 3.1 µm²)
+TRACTION_SMOOTHING_RADIUS_UM = 1.0
+
+
+def smoothed_traction_Pa(vertices_um: np.ndarray, faces: np.ndarray, vertex_traction_Pa: np.ndarray,
+                         radius_um: float = TRACTION_SMOOTHING_RADIUS_UM) -> np.ndarray:
+    """(V,) the outward normal traction (Pa) averaged over the surface within ``radius_um`` of each
+    vertex: Σ_j T_j A_j / Σ_j A_j over the vertices j closer than the radius (T_j A_j is the
+    normal force on vertex j, A_j its barycentric area), i.e. the normal force on the disc over its
+    area. At the shipped ray counts a single vertex gets a few rays, so the per-vertex maximum is
+    ray-sampling noise; the disc holds hundreds of rays."""
+    from scipy.sparse import coo_matrix
+    from scipy.spatial import cKDTree
+
+    from .geometry import vertex_normals_areas
+
+    x = np.asarray(vertices_um, dtype=float)
+    t = np.asarray(vertex_traction_Pa, dtype=float)
+    _, area = vertex_normals_areas(x, np.asarray(faces))
+    tree = cKDTree(x)
+    pairs = tree.sparse_distance_matrix(tree, radius_um, output_type="coo_matrix")
+    n = len(x)
+    rows = np.concatenate([pairs.row, np.arange(n)])  # a vertex's distance to itself (0) is left out
+    cols = np.concatenate([pairs.col, np.arange(n)])
+    w = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)).tocsr()
+    w.data[:] = 1.0
+    return (w @ (t * area)) / (w @ area)
 
 
 class Recorder:
@@ -26,10 +56,12 @@ class Recorder:
     ``output.usd``, one USD frame per row. USD time code = the row's index (equilibrium runs) or
     physical time × ``FRAMES_PER_SECOND`` × ``output.slow_motion`` (time-resolved runs; the stage
     has ``timeCodesPerSecond`` = ``FRAMES_PER_SECOND``, so a viewer plays one simulated second in
-    ``slow_motion`` seconds)."""
+    ``slow_motion`` seconds). ``partial_summary()`` gives the run's summary keys while it runs;
+    ``beams_at(time_s)`` the beams of the schedule at a time (USD beam samples)."""
 
     def __init__(self, scene, faces: np.ndarray, out_dir: Path | None, physical_time: bool, quiet: bool,
-                 version: str):
+                 version: str, partial_summary=None, traction_range_Pa=None, schedule=None,
+                 force_tolerance: float | None = None, iteration_of=None):
         self.out = out_dir
         self.faces = faces
         self.physical_time = physical_time
@@ -37,18 +69,30 @@ class Recorder:
         self.checkpoint_every = scene.output.checkpoint_every
         self.codes_per_sim_second = FRAMES_PER_SECOND * scene.output.slow_motion
         self.history: dict[str, list] = {k: [] for k in HISTORY_COLUMNS}
-        self.progress = Progress(scene.solver.max_steps, quiet=quiet)
+        tolerance = scene.solver.force_tolerance if force_tolerance is None else force_tolerance
+        duration = scene.solver.duration_s if physical_time and scene.solver.duration_s > 0 else None
+        self.progress = Progress(scene.solver.max_steps, quiet=quiet, tolerance=tolerance, duration_s=duration)
+        self.partial_summary = partial_summary
+        self.iteration_of = iteration_of  # () -> the iterative loop's iteration (None: not iterative)
+        self.version = version
+        self.scene = scene
         self._last_step: int | None = None
         self.usd = None
         if out_dir is not None and scene.output.usd:
             from .usd_export import UsdRecorder
 
             self.usd = UsdRecorder(out_dir / "cell.usdc", faces, scene.beams, scene.to_dict(), version,
-                                   time_codes_per_second=FRAMES_PER_SECOND, frames_per_second=FRAMES_PER_SECOND)
+                                   time_codes_per_second=FRAMES_PER_SECOND, frames_per_second=FRAMES_PER_SECOND,
+                                   traction_range_Pa=traction_range_Pa)
+            if schedule is not None and physical_time:
+                self.usd.set_beam_schedule(schedule, self.codes_per_sim_second)
 
     @property
     def rows(self) -> int:
         return len(self.history["step"])
+
+    def time_code(self, state) -> float:
+        return state.time_s * self.codes_per_sim_second if self.physical_time else float(self.rows - 1)
 
     def row(self, state, x: np.ndarray, residual: float, energy: float, retraces: int, pressure_Pa,
             traction_Pa=None, force: bool = False, mode_amplitude: float | None = None) -> dict | None:
@@ -66,20 +110,48 @@ class Recorder:
             self.history[k].append(np.nan if v is None else v)
         self._last_step = state.step
         if self.usd is not None:
-            code = state.time_s * self.codes_per_sim_second if self.physical_time else float(self.rows - 1)
-            self.usd.add_frame(code, x, traction_Pa)
+            self.usd.add_frame(self.time_code(state), x, traction_Pa)
         if self.rows % self.checkpoint_every == 0:
             self.checkpoint()
-        self.progress.update(state.step, residual, ext["major_axis_um"])
+        self.progress.update(state.step, residual, ext["major_axis_um"],
+                             time_s=state.time_s if self.physical_time else None,
+                             iteration=self.iteration_of() if self.iteration_of is not None else None)
         return ext
 
-    def checkpoint(self) -> None:
+    def last_row(self) -> dict:
+        return {k: (self.history[k][-1] if self.history[k] else None) for k in HISTORY_COLUMNS}
+
+    def bookkeeping(self) -> dict:
+        """What summary.json says of the files beside it: rows, USD frames, the last time code."""
+        usd = self.usd
+        return {"history_rows": self.rows, "usd_frames": len(usd.time_codes) if usd is not None else 0,
+                "last_time_code": usd.time_codes[-1] if usd is not None and usd.time_codes else None}
+
+    def interim_summary(self, stopped: str | None = None) -> dict:
+        """summary.json while the run goes on (or after it stopped early): ``"partial": true``, the
+        last recorded row, why it stopped (None: still running)."""
+        last = self.last_row()
+        out = {"partial": True, "stopped": stopped, "steps": last["step"],
+               "sim_time_s": last["time_s"] if self.physical_time else None,
+               **{k: last[k] for k in ("major_axis_um", "minor_axis_um", "z_extent_um", "volume_um3", "residual",
+                                       "retraces")},
+               **self.bookkeeping()}
+        if self.partial_summary is not None:
+            out.update(self.partial_summary())
+        out.update({"warp_rbc_version": self.version, "scene": self.scene.to_dict()})
+        return out
+
+    def checkpoint(self, summary: dict | None = None, stopped: str | None = None) -> None:
+        """history.csv, cell.usdc and summary.json (``summary``, else the interim one) together."""
         if self.out is None:
             return
-        rows = zip(*[self.history[k] for k in HISTORY_COLUMNS])
-        atomic_write_csv(self.out / "history.csv", HISTORY_COLUMNS, rows)
+        summary = summary if summary is not None else self.interim_summary(stopped)
+        rows = list(zip(*[self.history[k] for k in HISTORY_COLUMNS]))
+        items = [(self.out / "history.csv", text_writer(csv_text(HISTORY_COLUMNS, rows)))]
         if self.usd is not None and self.usd.time_codes:
-            self.usd.save()
+            items.append((self.usd.path, self.usd.writer()))
+        items.append((self.out / "summary.json", text_writer(json_text(summary))))
+        atomic_write_many(items)
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v, dtype=float) for k, v in self.history.items()}

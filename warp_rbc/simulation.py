@@ -4,6 +4,7 @@ of what changes in time, the coupling of ``solver.mode`` (warp_rbc.coupling), an
 
 from __future__ import annotations
 
+import contextlib
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -16,11 +17,11 @@ from .build import build_constraint_list, build_solver, build_terms
 from .control import Control
 from .coupling import Stepper, coupling_class
 from .errors import InstabilityError
-from .io import atomic_write_json, write_resolved_scene
+from .io import OutputFolder, write_resolved_scene
 from .launches import counting_launches, launches_by_term
 from .model import Model
 from .optical_term import OpticalTerm
-from .recorder import Recorder
+from .recorder import TRACTION_SMOOTHING_RADIUS_UM, Recorder, smoothed_traction_Pa
 from .scene import Scene, check_scene
 from .term import Term
 
@@ -119,43 +120,73 @@ class Simulation:
 
     # ---- the run
     def run(self, out_dir: str | Path | None = None, quiet: bool = False) -> RunResult:
-        """Run the scene's coupling to its end; write the outputs into ``out_dir`` (each file
-        atomically, history and USD at every checkpoint) when given."""
+        """Run the scene's coupling to its end; write the outputs into ``out_dir`` when given.
+
+        The folder is held for this run alone (warp_rbc.io.OutputFolder: a second live run into
+        it is refused; an earlier run's outputs are removed first). history.csv, cell.usdc and
+        summary.json are written together at every checkpoint (summary.json ``"partial": true``
+        until the end), and once more on an interrupt or an InstabilityError with ``"stopped"``
+        saying why, so the three always describe the same last step."""
         from . import __version__
 
         scene, model = self.scene, self.model
         out = Path(out_dir) if out_dir is not None else None
-        if out is not None:
-            out.mkdir(parents=True, exist_ok=True)
-            write_resolved_scene(out, scene)
-        t0 = time.perf_counter()
-        rest = measures.smooth_extents_um(model.rest_vertices_um)
-        rec = self._rec = Recorder(scene, model.faces, out, self.physical_time, quiet, __version__)
-        with counting_launches() as launches:
-            try:
-                info = self.coupling.run()
-            except InstabilityError:
-                rec.progress.close()
-                rec.checkpoint()
-                raise
-        self.launches = launches
-        x = self.state.vertices_um()
-        energy = self.stepper.elastic_energy(self.state)
-        final_ext = self.record(x, info.residual, energy, force=True) or measures.smooth_extents_um(x)
-        rec.progress.close(None if quiet else f"{'converged' if info.converged else 'stopped'} after "
-                                              f"{self.state.step} steps, {self.retraces} retraces, "
-                                              f"residual {info.residual:.3e}")
-        summary = self._summary(rest, final_ext, x, info, time.perf_counter() - t0, energy, __version__)
-        rec.checkpoint()
-        hist = rec.arrays()
-        self.coupling.finish(summary, hist, out)
-        if out is not None:
-            atomic_write_json(out / "summary.json", summary)
-            if scene.output.plots:
-                from .figures import history_figure
+        with contextlib.ExitStack() as hold:
+            if out is not None:
+                hold.enter_context(OutputFolder(out, "run"))
+                write_resolved_scene(out, scene)
+            t0 = time.perf_counter()
+            rest = measures.smooth_extents_um(model.rest_vertices_um)
 
-                history_figure(out / "history.png", hist)
-        return RunResult(summary=summary, history=hist)
+            def partial() -> dict:
+                return {"mode": self.mode, "converged": False, "wall_time_s": time.perf_counter() - t0,
+                        "mesh_vertices": model.n_vertices, "mesh_faces": model.n_faces,
+                        "initial_diameter_um": rest["major_axis_um"]}
+
+            schedule = getattr(self.coupling, "schedule", None)
+            rec = self._rec = Recorder(scene, model.faces, out, self.physical_time, quiet, __version__,
+                                       partial_summary=partial, traction_range_Pa="run",
+                                       schedule=schedule.beams if schedule is not None else None,
+                                       iteration_of=(lambda: self.coupling.iterations + 1)
+                                       if self.mode == "iterative" else None)
+            with counting_launches() as launches:
+                try:
+                    info = self.coupling.run()
+                except InstabilityError as exc:
+                    rec.progress.close()
+                    rec.checkpoint(stopped=f"instability: {exc}")
+                    raise
+                except KeyboardInterrupt:
+                    rec.progress.close()
+                    rec.checkpoint(stopped="interrupted")
+                    raise
+            self.launches = launches
+            x = self.state.vertices_um()
+            energy = self.stepper.elastic_energy(self.state)
+            final_ext = self.record(x, info.residual, energy, force=True) or measures.smooth_extents_um(x)
+            reason = getattr(info, "reason", "") or ("converged" if info.converged else "stopped")
+            rec.progress.close(None if quiet else f"{'converged' if info.converged else 'not converged'} after "
+                                                  f"{self.state.step} steps, {self.retraces} retraces, "
+                                                  f"residual {info.residual:.3e}"
+                                                  + ("" if info.converged else f" ({reason})"))
+            summary = self._summary(rest, final_ext, x, info, time.perf_counter() - t0, energy, __version__)
+            hist = rec.arrays()
+            self.coupling.finish(summary, hist, out)
+            summary.update(rec.bookkeeping())
+            if out is not None:
+                rec.checkpoint(summary=summary)
+                if scene.output.plots:
+                    from .figures import history_figure
+                    from .render import render_cell
+
+                    history_figure(out / "history.png", hist)
+                    traction = self.optics.last.vertex_traction_Pa if self.optics and self.optics.last else None
+                    render_cell(out / "cell.png", x, model.faces, traction,
+                                traction_range_Pa=rec.usd.traction_range_Pa if rec.usd is not None else None,
+                                title=f"{scene.title}: step {self.state.step}"
+                                      + (f", t = {self.state.time_s:.4g} s" if self.physical_time else ""),
+                                beams=self.control.beams)
+            return RunResult(summary=summary, history=hist)
 
     def _summary(self, rest: dict, ext: dict, x: np.ndarray, info, wall: float, energy: float, version: str) -> dict:
         """summary.json: the shape, the light, the run's bookkeeping (README, "Outputs"), and the
@@ -178,8 +209,12 @@ class Simulation:
             "net_optical_force_pN": optical.net_force_pN if optical else [0.0, 0.0, 0.0],
             "net_optical_torque_pN_um": optical.net_torque_pN_um if optical else [0.0, 0.0, 0.0],
             "untraced_power_fraction": optical.untraced_power_fraction if optical else 0.0,
-            "peak_traction_Pa": float(optical.vertex_traction_Pa.max()) if optical else 0.0,
+            "peak_traction_Pa": float(smoothed_traction_Pa(x, model.faces, optical.vertex_traction_Pa).max())
+            if optical else 0.0,
+            "traction_smoothing_radius_um": TRACTION_SMOOTHING_RADIUS_UM,
+            "peak_vertex_traction_Pa": float(optical.vertex_traction_Pa.max()) if optical else 0.0,
             "mode": self.mode, "converged": bool(info.converged), "steps": int(self.state.step),
+            "partial": False, "stopped": getattr(info, "reason", "") or ("converged" if info.converged else "stopped"),
             "retraces": self.retraces, "iterations": None,
             "residual": info.residual, "shape_change": info.shape_change,
             "optics_wall_time_s": self.optics.trace_time_s if self.optics else 0.0,

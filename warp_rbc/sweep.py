@@ -3,6 +3,7 @@ and a Fig. 7-style plot of the major axis against the swept value."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -34,9 +35,23 @@ def run_task(task: SweepTask) -> dict[str, Any]:
     return Simulation(scene, device=task.device, base_dir=path.parent).run(out_dir=Path(task.out_dir), quiet=True).summary
 
 
+#: the longest run-folder name a sweep makes (file systems allow 255 bytes)
+MAX_NAME_CHARS = 100
+
+
+def folder_name(text: str) -> str:
+    """A safe folder name from a value: letters, digits and ``.=+-_`` kept, anything else (``/``,
+    ``..``, spaces, control characters) replaced by ``_``; no leading dot; at most
+    :data:`MAX_NAME_CHARS` characters. A name can never leave its parent folder."""
+    name = re.sub(r"[^A-Za-z0-9.=+_-]", "_", str(text))
+    name = re.sub(r"\.{2,}", "_", name).lstrip(".") or "_"
+    return name[:MAX_NAME_CHARS]
+
+
 def plan(scene_path, param: str, values, modes, out_dir, base_overrides=None, device="cpu") -> list[SweepTask]:
-    """The tasks of a sweep; every scene is validated here, before any run starts."""
-    tasks = []
+    """The tasks of a sweep; every scene is validated here, before any run starts. Each run goes
+    to ``out_dir/<mode>/<param>=<value>`` with the name made safe (:func:`folder_name`)."""
+    tasks, used = [], set()
     for mode in modes:
         for value in values:
             overrides = dict(base_overrides or {})
@@ -44,7 +59,13 @@ def plan(scene_path, param: str, values, modes, out_dir, base_overrides=None, de
             if mode is not None:
                 overrides["solver.mode"] = mode
             load_scene(scene_path, overrides)  # refuse a bad value before anything runs
-            sub = Path(out_dir) / (mode or "run") / f"{param}={value}"
+            base = name = folder_name(f"{param}={value}")
+            k = 1
+            while (mode, name) in used:  # two values that read alike once made safe
+                k += 1
+                name = f"{base[:MAX_NAME_CHARS - 8]}-{k}"
+            used.add((mode, name))
+            sub = Path(out_dir) / folder_name(mode or "run") / name
             tasks.append(SweepTask(str(scene_path), overrides, str(sub), device))
     return tasks
 

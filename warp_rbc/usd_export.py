@@ -26,19 +26,26 @@ increase from frame to frame.
 
 Traction colours: ``primvars:displayColor`` (vertex interpolation) is matplotlib's
 :data:`COLORMAP` of the traction, normalised over ``traction_range_Pa`` = (lo, hi) when the
-recorder is given one (the same for every frame, so colours compare across frames), otherwise
-over each frame's own (min, max). The range used at each frame is time-sampled in the Cell's
+recorder is given one; with ``traction_range_Pa="run"`` over the range of the whole run so far,
+(min(0, lowest), highest) over every frame, every frame recoloured when it grows (the default of
+a run: one colour is one traction in every frame); ``None`` normalises each frame over its own
+(min, max). The range used at each frame is time-sampled in the Cell's
 ``warp_rbc:displayColorRange_Pa`` attribute. Colours are stored linear (the colormap's sRGB
 values decoded), USD's default colour space being linear Rec.709. A frame without traction records zero traction.
 
 Beams: the set given to the constructor is written once (static). Passing ``beams`` to
 :meth:`UsdRecorder.add_frame` (the same number of beams) animates their focus, axis and power from
-that frame on; the earlier frames keep the initial set.
+that frame on; the earlier frames keep the initial set. :meth:`UsdRecorder.set_beam_schedule`
+instead time-samples every beam from a ``[[trap.timeline]]`` schedule
+(:class:`warp_rbc.timeline.BeamTimeline`): a sample at each knot (a step change as two samples
+:data:`STEP_EPSILON_CODES` apart, so that a viewer's linear interpolation keeps it a step), one at
+every frame, and ``visibility`` = invisible wherever the power is 0.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +63,8 @@ BEAM_COLOR = (1.0, 0.05, 0.02)
 CELL_PATH = "/World/Cell"
 BEAMS_PATH = "/World/Beams"
 _SUFFIXES = (".usdc", ".usd", ".usda")
+#: time codes between the two samples of a step change of the beams
+STEP_EPSILON_CODES = 1e-3
 
 
 def _pxr():
@@ -155,7 +164,13 @@ class UsdRecorder:
         for name, v in (("time_codes_per_second", time_codes_per_second), ("frames_per_second", frames_per_second)):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive, got {v}")
-        if traction_range_Pa is not None:
+        self._run_range = isinstance(traction_range_Pa, str)
+        if self._run_range:
+            if traction_range_Pa != "run":
+                raise ValueError(f"traction_range_Pa must be (lo, hi), 'run' or None, got {traction_range_Pa!r}")
+            self.traction_range_Pa: tuple[float, float] | None = None
+            self._colored_range: tuple[float, float] | None = None
+        elif traction_range_Pa is not None:
             lo, hi = (float(x) for x in traction_range_Pa)
             if not (math.isfinite(lo) and math.isfinite(hi) and hi > lo):
                 raise ValueError(f"traction_range_Pa must be finite (lo, hi) with hi > lo, got {traction_range_Pa}")
@@ -181,10 +196,11 @@ class UsdRecorder:
             "scene": to_vt_dictionary(scene),
             "scene_toml": self._toml(scene),
             "traction_colormap": COLORMAP,
-            "traction_normalization": "fixed" if self.traction_range_Pa else "per_frame",
+            "traction_normalization": "fixed" if (self.traction_range_Pa or self._run_range) else "per_frame",
         }
         if self.traction_range_Pa:
             data["traction_range_Pa"] = Vt.DoubleArray(list(self.traction_range_Pa))
+        self._layer_data = data
         layer.customLayerData = data
         layer.documentation = "warp_rbc: red blood cell deformed by laser beams (lengths in um)"
 
@@ -208,6 +224,8 @@ class UsdRecorder:
         self._beams = [_beam_state(b) for b in beams]
         self._beams_animated = False
         self._beam_prims = [self._define_beam(i, *state) for i, state in enumerate(self._beams)]
+        self._beam_timeline = None
+        self._codes_per_second = None
 
     @staticmethod
     def _toml(scene: dict) -> str:
@@ -242,6 +260,7 @@ class UsdRecorder:
             "extent": axis.CreateExtentAttr(),
             "power": prim.CreateAttribute("warp_rbc:power_mW", Sdf.ValueTypeNames.Float, custom=True),
             "direction": prim.CreateAttribute("warp_rbc:direction", Sdf.ValueTypeNames.Float3, custom=True),
+            "visibility": root.CreateVisibilityAttr(),
         }
         self._write_beam(attrs, focus, direction, power, Usd.TimeCode.Default())
         return attrs
@@ -257,6 +276,31 @@ class UsdRecorder:
         attrs["extent"].Set(Vt.Vec3fArray.FromNumpy(np.stack([pts.min(0) - w, pts.max(0) + w]).astype(np.float32)), time)
         attrs["power"].Set(float(power), time)
         attrs["direction"].Set(Gf.Vec3f(*map(float, direction)), time)
+        attrs["visibility"].Set(_pxr()[3].Tokens.inherited if power > 0 else _pxr()[3].Tokens.invisible, time)
+
+    def set_beam_schedule(self, timeline, codes_per_second: float) -> None:
+        """Time-sample every beam from ``timeline`` (``beams_at(t_s)``, ``times_s``, ``linear``; a
+        :class:`warp_rbc.timeline.BeamTimeline`) at time code = t × ``codes_per_second``: a sample
+        at each knot (a step as two samples), and one at every frame added later."""
+        _, _, Usd, _, _ = _pxr()
+        if timeline is None:
+            return
+        self._beam_timeline, self._codes_per_second = timeline, float(codes_per_second)
+        self._beams_animated = True
+        times = [float(t) for t in timeline.times_s]
+        for k, t in enumerate(times):
+            code = t * self._codes_per_second
+            if k > 0 and not timeline.linear[k] and code - STEP_EPSILON_CODES > times[k - 1] * self._codes_per_second:
+                self._sample_beams(timeline.beams_at(times[k - 1]), code - STEP_EPSILON_CODES)
+            self._sample_beams(timeline.beams_at(t), code)
+
+    def _sample_beams(self, beams, code: float) -> None:
+        _, _, Usd, _, _ = _pxr()
+        states = [_beam_state(b) for b in beams]
+        if len(states) != len(self._beam_prims):
+            raise ValueError(f"{len(states)} beams given, the recorder has {len(self._beam_prims)}")
+        for attrs, state in zip(self._beam_prims, states):
+            self._write_beam(attrs, *state, Usd.TimeCode(code))
 
     # -- frames
 
@@ -294,7 +338,14 @@ class UsdRecorder:
         self._points.Set(Vt.Vec3fArray.FromNumpy(p32), tc)
         self._normals.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(normals, dtype=np.float32)), tc)
         self._extent.Set(Vt.Vec3fArray.FromNumpy(np.stack([p32.min(0), p32.max(0)])), tc)
-        if self.traction_range_Pa is not None:
+        if self._run_range:
+            finite = tr[np.isfinite(tr)]
+            if finite.size:
+                lo0, hi0 = min(0.0, float(finite.min())), float(finite.max())
+                old = self.traction_range_Pa
+                self.traction_range_Pa = (lo0, hi0) if old is None else (min(old[0], lo0), max(old[1], hi0))
+            lo, hi = self.traction_range_Pa or (0.0, 0.0)
+        elif self.traction_range_Pa is not None:
             lo, hi = self.traction_range_Pa
         else:
             finite = tr[np.isfinite(tr)]
@@ -303,14 +354,17 @@ class UsdRecorder:
         self._color.Set(Vt.Vec3fArray.FromNumpy(traction_colors(tr, lo, hi)), tc)
         self._range.Set(Gf.Vec2f(lo, hi), tc)
 
-        if states is not None and not self._beams_animated:
+        if self._beam_timeline is not None:
+            self._sample_beams(self._beam_timeline.beams_at(t / self._codes_per_second), t)
+            states = None
+        elif states is not None and not self._beams_animated:
             self._beams_animated = True  # from now on every frame carries a beam sample
             for earlier in self.time_codes:
                 for attrs, state in zip(self._beam_prims, self._beams):
                     self._write_beam(attrs, *state, Usd.TimeCode(earlier))
         if states is not None:
             self._beams = states
-        if self._beams_animated:
+        if self._beams_animated and self._beam_timeline is None:
             for attrs, state in zip(self._beam_prims, self._beams):
                 self._write_beam(attrs, *state, tc)
 
@@ -318,21 +372,61 @@ class UsdRecorder:
         self.stage.SetStartTimeCode(self.time_codes[0])
         self.stage.SetEndTimeCode(t)
 
+    def _recolor(self) -> None:
+        """With the run's range: every frame's colours over the range of the whole run so far."""
+        Gf, _, _, _, Vt = _pxr()
+        if not self._run_range or self.traction_range_Pa is None or self._colored_range == self.traction_range_Pa:
+            return
+        lo, hi = self.traction_range_Pa
+        for t in self.time_codes:
+            tr = np.array(self._traction.Get(t), dtype=np.float32)
+            self._color.Set(Vt.Vec3fArray.FromNumpy(traction_colors(tr, lo, hi)), t)
+            self._range.Set(Gf.Vec2f(lo, hi), t)
+        self._colored_range = self.traction_range_Pa
+        data = dict(self._layer_data)
+        data["traction_range_Pa"] = Vt.DoubleArray([lo, hi])
+        self.stage.GetRootLayer().customLayerData = data
+
+    def writer(self):
+        """``write(tmp_path)``: the stage with every frame so far, for :func:`warp_rbc.io.atomic_write_many`
+        (USD's own errors become one OSError naming the stage)."""
+        self._recolor()
+        layer = self.stage.GetRootLayer()
+        target = self.path
+
+        def write(tmp: Path) -> None:
+            try:
+                ok = layer.Export(str(tmp))
+            except Exception as exc:  # pxr raises Tf.ErrorException for I/O failures
+                raise OSError(_errno_of(exc), f"USD could not write the stage ({_first_line(exc)})",
+                              str(target)) from None
+            if not ok:
+                raise OSError(0, "USD could not write the stage", str(target))
+
+        return write
+
     def save(self) -> Path:
         """Write the stage with every frame so far onto ``path`` atomically (temporary sibling,
         then rename); call it at every checkpoint. Returns the path."""
-        layer = self.stage.GetRootLayer()
+        return atomic_write(self.path, self.writer())
 
-        def write(tmp: Path) -> None:
-            if not layer.Export(str(tmp)):
-                raise OSError(f"USD could not write {tmp}")
 
-        try:
-            return atomic_write(self.path, write)
-        except OSError:
-            raise
-        except Exception as exc:  # pxr raises Tf.ErrorException for I/O failures
-            raise OSError(f"cannot write USD stage {self.path}: {exc}") from exc
+def _first_line(exc: Exception) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    for ln in lines:  # Tf's messages: "Error in '...' at line N in file F : 'what'"
+        if " : " in ln:
+            return ln.rsplit(" : ", 1)[-1].strip("'")
+    return lines[0] if lines else type(exc).__name__
+
+
+def _errno_of(exc: Exception) -> int:
+    import errno as _errno
+
+    text = str(exc)
+    for code in (_errno.ENOSPC, _errno.EFBIG, _errno.EDQUOT, _errno.EACCES, _errno.EROFS):
+        if os.strerror(code) in text:
+            return code
+    return _errno.EIO
 
 
 def read_points(path) -> dict[float, np.ndarray]:

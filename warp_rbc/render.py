@@ -1,0 +1,78 @@
+"""``cell.png``: the final shape of a run, rendered without any USD viewer (matplotlib, Agg,
+``mplot3d``): the cell's faces shaded by a fixed light and coloured by the outward normal
+traction over the run's colour range (the range ``cell.usdc`` stores), the beams' axes in red,
+three views (oblique, along −y, along −z) and the extents in the title. Cheap: one
+Poly3DCollection per view (≈ 0.3 s at mesh level 4)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
+
+from .figures import save  # noqa: E402
+from .usd_export import COLORMAP  # noqa: E402
+
+#: direction the light comes from (unit vector after normalisation) and the ambient share
+LIGHT_DIRECTION = (0.4, -0.6, 0.7)
+AMBIENT = 0.35
+VIEWS = (("oblique", 20, -60), ("side (x–z)", 0, -90), ("top (x–y)", 90, -90))
+
+
+def _shade(tri: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+    light = np.asarray(LIGHT_DIRECTION, dtype=float)
+    light /= np.linalg.norm(light)
+    lam = AMBIENT + (1.0 - AMBIENT) * np.clip(n @ light, 0.0, 1.0)
+    return np.clip(rgb * lam[:, None], 0.0, 1.0)
+
+
+def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_range_Pa=None, title: str = "",
+                beams=()) -> Path:
+    """Write ``path`` (PNG): the mesh in three views, faces coloured by the mean traction of their
+    vertices (Pa) over ``traction_range_Pa`` (lo, hi; None: this shape's own range), or plain grey
+    without traction."""
+    v = np.asarray(vertices_um, dtype=float)
+    f = np.asarray(faces)
+    tri = v[f]
+    cmap = plt.get_cmap(COLORMAP)
+    norm = None
+    if vertex_traction_Pa is not None:
+        t_face = np.asarray(vertex_traction_Pa, dtype=float)[f].mean(axis=1)
+        lo, hi = traction_range_Pa if traction_range_Pa is not None else (min(0.0, t_face.min()), t_face.max())
+        norm = matplotlib.colors.Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1e-12)
+        rgb = cmap(norm(t_face))[:, :3]
+    else:
+        rgb = np.tile([0.78, 0.25, 0.25], (len(f), 1))
+    colors = _shade(tri, rgb)
+    center = v.mean(axis=0)
+    half = 0.55 * float(np.ptp(v, axis=0).max())
+    fig = plt.figure(figsize=(11.0, 4.0))
+    for k, (name, elev, azim) in enumerate(VIEWS):
+        ax = fig.add_subplot(1, 3, k + 1, projection="3d")
+        ax.add_collection3d(Poly3DCollection(tri, facecolors=colors, edgecolor="none"))
+        for b in beams:
+            if getattr(b, "power_mW", 1.0) <= 0:
+                continue
+            d = np.asarray(b.direction, dtype=float)
+            d /= np.linalg.norm(d)
+            seg = np.stack([np.asarray(b.focus_um) - 1.6 * half * d, np.asarray(b.focus_um) + 1.6 * half * d])
+            ax.plot(*seg.T, color="red", lw=0.8)
+        ax.set(xlim=(center[0] - half, center[0] + half), ylim=(center[1] - half, center[1] + half),
+               zlim=(center[2] - half, center[2] + half), xlabel="x (µm)", ylabel="y (µm)", zlabel="z (µm)")
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_title(name, fontsize=9)
+        ax.tick_params(labelsize=7)
+    if norm is not None:
+        sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+        fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="outward traction (Pa)")
+    ext = np.ptp(v, axis=0)
+    fig.suptitle(f"{title}\nvertex extents x {ext[0]:.3f}, y {ext[1]:.3f}, z {ext[2]:.3f} µm", fontsize=10)
+    return save(fig, path)
