@@ -35,7 +35,6 @@ def run(level: int = 3, rays_per_beam: int = 5000, retrace_every: int = 10, max_
         usd_path: Path | None = None, device: str = "cpu", quiet: bool = False) -> dict:
     """Stretch the cell to its steady shape; returns the history and the final measures."""
     import newton
-    import warp as wp
 
     import warp_rbc as wr
     from warp_rbc.newton import CellUsdRecorder, InteriorPressure, MediumDrag, RadiationForce, add_cell, cell_measures

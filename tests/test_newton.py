@@ -136,7 +136,7 @@ def test_rigid_body_wrench_is_the_sum_of_the_vertex_forces_and_their_moments():
     x = light.last_points_um
     f = light.last.vertex_force_pN
     q = state.body_q.numpy()[body]
-    com = x.mean(axis=0) * 0 + _com_world(model, q, body)
+    com = _com_world(model, q, body)
     torque_ref = np.cross(x - com, f).sum(axis=0)
     fscale = np.linalg.norm(f.sum(axis=0))
     assert fscale > 0.1
@@ -335,10 +335,13 @@ def test_pressure_force_is_the_gradient_of_the_volume_and_drag_sums_to_stokes():
     assert stiff.volume_um3 == pytest.approx(v, rel=1e-6)
     assert stiff.pressure_Pa_now == pytest.approx(1000.0 * (cell.rest_volume_um3 - v) / cell.rest_volume_um3, rel=1e-5)
     drag = MediumDrag(model, viscosity_mPa_s=1.0)
+    from warp_rbc.measures import area_um2
+
     r_eq = (3 * cell.rest_volume_um3 / (4 * np.pi)) ** (1 / 3)
-    mesh_area = 4 * np.pi * r_eq**2  # Σγ_i = 3ηA/(2R) → 6πηR when A = 4πR²
-    assert drag.gamma_pN_s_per_um == pytest.approx(6 * np.pi * 1e-3 * r_eq, rel=0.02)
-    assert mesh_area > 0
+    # Σγ_i = 3ηA/(2R) over the mesh's area, → 6πηR as A → 4πR² (level 2: A = 1.004 × 4πR² of the equal-volume R)
+    area = area_um2(cell.rest_vertices_um, cell.faces)
+    assert drag.gamma_pN_s_per_um == pytest.approx(3e-3 * area / (2 * r_eq), rel=1e-6)
+    assert drag.gamma_pN_s_per_um == pytest.approx(6 * np.pi * 1e-3 * r_eq, rel=0.01)
     state.particle_f.zero_()
     state.particle_qd.assign(np.tile([[1.0, 0.0, 0.0]], (model.particle_count, 1)).astype(np.float32))
     drag.apply(state)

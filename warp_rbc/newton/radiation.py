@@ -44,8 +44,12 @@ class RadiationForce:
     ``model``: a finalized ``newton.Model`` in µm, pN, s. ``beams``: warp_rbc beams
     (:class:`warp_rbc.scene.BeamSpec`, e.g. ``scene.beams``). ``body``: a body index for the rigid
     target (its mesh and sphere shapes, or the ``shapes`` given); None (default) for the particle
-    mesh. ``n_medium``, ``n_cell``: refractive indices outside and inside. ``optics``: an
-    :class:`~warp_rbc.scene.OpticsSpec` (events per path, power cut-off; default as a scene's).
+    mesh: the closed surface of ``triangles`` ((F, 3) particle indices, outward winding; default
+    all of ``model.tri_indices``). ``n_medium``, ``n_cell``: refractive indices outside and
+    inside. ``optics``: an :class:`~warp_rbc.scene.OpticsSpec` (events per path, power cut-off;
+    default as a scene's). ``retrace_every`` / ``retrace_displacement_fraction``: the retrace
+    policy (module docstring). ``sphere_level``: the icosphere level of sphere shapes. Open,
+    non-manifold or inward-wound meshes raise :class:`~warp_rbc.errors.MeshError`.
     """
 
     def __init__(self, model, beams, *, body: int | None = None, shapes=None, triangles=None,
