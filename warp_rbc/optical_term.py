@@ -1,6 +1,8 @@
-"""The light as a membrane force term: the vertex forces of the last ray trace, held as a dead
-load between retraces (``retrace`` recomputes them on the current shape, BVH refitted). The
-beams it traces are the Control's (a schedule changes them in time)."""
+"""The light as a membrane force term: the vertex forces of the last trace, held as a dead load
+between retraces (``retrace`` recomputes them on the current shape, BVH refitted). The beams it
+traces are the Control's (a schedule changes them in time). ``optics.model = "wave"`` puts the
+Lorenz–Mie stress of the sphere (warp_rbc.wave) in place of the ray tracer, for the couplings
+that trace the rest shape only (analytic, static: the scene loader refuses the others)."""
 
 from __future__ import annotations
 
@@ -19,9 +21,14 @@ class OpticalTerm(Term):
 
     def __init__(self, model, scene, device: str = "cpu"):
         super().__init__(model)
-        self.tracer = OpticalTracer(model.rest_vertices_um, model.faces, scene.beams,
-                                    scene.medium.refractive_index, scene.cell.refractive_index, scene.optics,
-                                    device=device)
+        args = (model.rest_vertices_um, model.faces, scene.beams, scene.medium.refractive_index,
+                scene.cell.refractive_index, scene.optics)
+        if scene.optics.model == "wave":
+            from .wave import WaveOptics
+
+            self.tracer = WaveOptics(*args, device=device, source=scene.source)
+        else:
+            self.tracer = OpticalTracer(*args, device=device)
         self.forces = wp.zeros(model.n_vertices, dtype=model.vec3, device=model.device)
         self.last: OpticalForces | None = None
         self.retraces = 0
@@ -64,6 +71,8 @@ class OpticalTerm(Term):
         return [launch_cmd(kernels_loads.add_forces, m.n_vertices, [self.forces, state.f], m.device)]
 
     def describe(self) -> dict:
+        if not isinstance(self.tracer, OpticalTracer):
+            return {"name": self.name, "model": "wave", "beams": len(self.tracer.beams), "retraces": self.retraces}
         rays = len(self.tracer.rays) if self.tracer.rays is not None else 0
-        return {"name": self.name, "beams": len(self.tracer.beams), "rays": rays,
+        return {"name": self.name, "model": "ray", "beams": len(self.tracer.beams), "rays": rays,
                 "max_events": self.tracer.max_events, "retraces": self.retraces}
