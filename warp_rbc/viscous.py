@@ -1,24 +1,33 @@
-"""Physical dissipation, taken implicitly: Kelvin–Voigt membrane viscosity and the drag of the
-fluids (docs/physics.md §6).
+"""Physical dissipation, taken implicitly: the finite-strain Kelvin–Voigt membrane and the drag
+of the fluids (docs/physics.md §6, §9.2).
 
-Viscous force f_v = −τ K₀ v − Γ v, with
-- τ = η_m/μ the retardation time (η_m = ``membrane.viscosity_pN_s_per_um``, μ = Eh/(2(1+ν))) and
-  K₀ the tangent stiffness of the membrane's elastic and bending terms on the rest shape (sparse,
-  by coloured central differences, Curtis–Powell–Reid 1974): the viscous stress mirrors the
-  elastic law (in-plane shear and area rates with the elastic ratio λ/μ, and the bending
-  moment's rate), so every mode of the linearized membrane relaxes with the same τ;
+Viscous force f_v = −τ K_v(x) v − Γ v, with
+- τ = η_m/μ the retardation time (η_m = ``membrane.viscosity_pN_s_per_um``, μ = Eh/(2(1+ν)));
+- K_v(x) = J(x)ᵀ W J(x): J(x) the Jacobian of each mirrored term's own strain measure on the
+  current shape — the Green strain of each triangle (``hookean``), the length of each spring,
+  the area of each local area spring, the curvature measure M_i − H0_i A_i of each vertex
+  (bending) — and W the elastic law's tangent in those measures at rest (A0·(2(μ+λ), 2μ, 4μ)
+  on the triangle's dilation, normal-difference and shear strains; k_e; K_a/A0; 4κ/A_i).
+  The viscous stress is τ × the elastic tangent × the strain rate J v: a rigid motion of any
+  shape has J v = 0 and dissipates nothing, and at the stress-free rest shape K_v = K₀, the
+  tangent stiffness, so every mode of the linearized membrane relaxes with τ (docs/physics.md
+  §9.2). The ``linear`` law is geometrically linear: its J is the rest shape's (K_v = K₀ at
+  any shape; not frame-indifferent, like its elasticity);
 - Γ the local drag of the fluids, γ_i = 3η A_i/(2R) per vertex (area A_i, equivalent radius R):
   the medium's sums to the Stokes drag 6πη_medium R of the cell moving as a whole; the cytosol's
-  gets the same share with its rigid-translation part removed (a cell that translates does not
-  shear its content), a rank-3 correction.
+  gets the same share with its rigid-translation part removed (a rank-3 correction).
 
-The step (the elastic, bending, optical and load forces f explicit, Gauss–Seidel in the viscous
-part):  (M/dt + τK₀ + Γ) v⁺ = M v/dt + f(x) + p g,  x⁺ = x + dt v⁺,  with the numerical mass M
-(the enclosed fluid's × ``solver.mass_scale``; ``overdamped`` takes M = 0) and p the interior
-pressure, the Lagrange multiplier that keeps g·v⁺ = 0 (g = ∂V/∂x) when the volume is conserved.
-Unknowns are the coordinates the pole constraint leaves free. In the floating trap the net
-optical force follows the trap stiffness K_trap (3×3, measured) between retraces and that
-spring is implicit: f_trap = F(x_trace) − K_trap (x̄ − x̄_trace), x̄ the area-weighted centroid.
+The step (docs/physics.md §9.3), linearised implicit with the mirrored elastic forces taken
+half-implicitly (θ = ½, a Padé (1,1) step on every Kelvin–Voigt mode):
+    (M/dt + (τ + θ dt) K_v(x) + Γ) v⁺ = M v/dt + f(x) + p g,   x⁺ = x + dt v⁺,
+f the elastic, bending, optical and load forces at x, M the numerical mass (the enclosed fluid's
+× ``solver.mass_scale``; ``overdamped`` takes M = 0), p the interior pressure (the multiplier
+that keeps g·v⁺ = 0, g = ∂V/∂x). The system of the current shape is solved by conjugate
+gradients preconditioned with a sparse LU of the same operator on an earlier shape, factorised
+anew when the solve needs more than REFACTOR_ITERATIONS iterations. Unknowns are the coordinates
+the pole constraint leaves free. In the floating trap the net optical force follows the trap
+stiffness K_trap (3×3, measured) between retraces and that spring is implicit:
+f_trap = F(x_trace) − K_trap (x̄ − x̄_trace), x̄ the area-weighted centroid.
 """
 
 from __future__ import annotations
@@ -35,19 +44,213 @@ from .model import Model, State
 from .term import stiffness_times
 from .volume import VolumeConstraint
 
-#: time steps per retardation time τ when dt is "auto" (forward Euler on e^(−t/τ): −1 % in τ)
-STEPS_PER_RETARDATION = 50
-#: terms with a local Hessian that the viscous law mirrors (the global area and volume terms are
-#: rank-one couplings of all vertices and carry no viscosity)
+#: time steps per retardation time τ when dt is "auto": the θ = ½ step gives a mode of rate 1/τ
+#: the factor (1 − dt/2τ)/(1 + dt/2τ) per step, e^(−dt/τ) to (dt/τ)³/12 — the apparent τ is
+#: (dt/τ)²/12 = 0.08 % long at dt = τ/10
+STEPS_PER_RETARDATION = 10
+#: implicit share of the mirrored elastic forces (the Crank–Nicolson weight)
+THETA = 0.5
+#: terms with a local strain measure that the viscous law mirrors (the global area and volume
+#: terms are rank-one couplings of all vertices and carry no viscosity)
 MIRRORED_TERMS = (MembraneTerm, SpringTerm, LocalAreaTerm, BendingTerm)
 #: regularization of the viscous operator, relative to its mean diagonal (rigid modes of a free
 #: cell without drag)
 REGULARIZATION = 1e-10
+#: relative residual of the conjugate-gradient solve of the current shape's system
+CG_TOLERANCE = 1e-6
+#: a solve that needs more iterations than this factorises the current shape's operator
+REFACTOR_ITERATIONS = 4
+#: conjugate-gradient iterations before a solve gives up and factorises the current operator
+CG_MAX_ITERATIONS = 40
 
 
 def retardation_time_s(model: Model) -> float:
-    """τ = η_m/μ (s), μ = Eh/(2(1+ν)) the 2D shear modulus (PHYSICS.md §5, §6)."""
+    """τ = η_m/μ (s), μ = Eh/(2(1+ν)) the 2D shear modulus (docs/physics.md §5, §6)."""
     return model.membrane.viscosity_pN_s_per_um / model.lame_uN_per_m[0]
+
+
+class StrainRates:
+    """The strain measures of the mirrored terms, their Jacobian J(x) (sparse, measures × 3V) and
+    the elastic tangent W at rest in them (docs/physics.md §9.2): K_v(x) = Jᵀ W J, the strain
+    rates J v, the viscous force −τ K_v v and the dissipation τ (Jv)ᵀ W (Jv).
+
+    Measures: per triangle (``linear``/``hookean``) the Green strain as e_a = (E₀₀+E₁₁)/√2,
+    e_b = (E₀₀−E₁₁)/√2, E₀₁ with weights A0·(2(μ+λ), 2μ, 4μ) (the Hessian of A0[μ tr E² +
+    (λ/2)(tr E)²]); per spring its length (k_e); per local area spring the triangle area
+    (K_a/A0); per vertex the bending measure s_i = M_i − H0_i A_i (4κ/A_i at rest: the
+    Hessian of 2κ s_i²/A_i at s = 0). Every measure is invariant under rigid motions, so
+    J(x)(ω × x + c) = 0 on any shape; the ``linear`` law's J is the rest shape's."""
+
+    def __init__(self, model: Model, terms):
+        self.model = model
+        X = model.rest_vertices_um
+        self.n = n = model.n_vertices
+        faces = np.asarray(model.faces, dtype=np.int64)
+        edges = np.asarray(model.edges, dtype=np.int64)
+        opp = np.asarray(model.edge_opposite, dtype=np.int64)
+        self._faces, self._edges, self._opp = faces, edges, opp
+        self._dm = model.arrays.face_dm_inv.numpy().astype(np.float64)
+        self._blocks = []   # (kind, data)
+        rows, verts, weights = [], [], []
+        offset = 0
+        self.constant = True
+        self._linear_rows = None
+        for t in terms:
+            if isinstance(t, MembraneTerm):
+                nf = len(faces)
+                mu, lam = (float(v) for v in model.lame_uN_per_m)
+                a0 = model.face_area0_um2
+                r = offset + 3 * np.arange(nf)[:, None] + np.arange(3)[None, :]     # (F, 3 measures)
+                rows.append(np.repeat(r, 3, axis=1).ravel())                         # measure-major, 3 vertices each
+                verts.append(np.tile(faces, (1, 3)).ravel())
+                weights.append((a0[:, None] * np.array([2.0 * (mu + lam), 2.0 * mu, 4.0 * mu])[None, :]).ravel())
+                self._blocks.append(("cst-linear" if t.name == "linear" else "cst", None))
+                if t.name != "linear":
+                    self.constant = False
+                offset += 3 * nf
+            elif isinstance(t, SpringTerm):
+                ne = len(edges)
+                rows.append(np.repeat(offset + np.arange(ne), 2))
+                verts.append(edges.ravel())
+                weights.append(np.asarray(t.stiffness_pN_per_um, dtype=np.float64))
+                self._blocks.append(("spring", None))
+                self.constant = False
+                offset += ne
+            elif isinstance(t, LocalAreaTerm):
+                nf = len(faces)
+                rows.append(np.repeat(offset + np.arange(nf), 3))
+                verts.append(faces.ravel())
+                weights.append(float(t.modulus) / model.face_area0_um2)
+                self._blocks.append(("area", None))
+                self.constant = False
+                offset += nf
+            elif isinstance(t, BendingTerm):
+                a_v = self._vertex_area(X)
+                h0 = np.asarray(t.rest_mean_curvature_per_um, dtype=np.float64)
+                quad = np.stack([edges[:, 0], edges[:, 1], opp[:, 0], opp[:, 1]], axis=1)       # (E, 4)
+                r_e = np.repeat(edges, 4, axis=1)                                               # rows a,a,a,a,b,b,b,b
+                v_e = np.tile(quad, (1, 2))
+                r_f = np.repeat(faces, 3, axis=1)                                               # rows i,i,i,j,j,j,k,k,k
+                v_f = np.tile(faces, (1, 3))
+                rows.append(offset + np.concatenate([r_e.ravel(), r_f.ravel()]))
+                verts.append(np.concatenate([v_e.ravel(), v_f.ravel()]))
+                weights.append(4.0 * t.kappa_pN_um / a_v)
+                self._blocks.append(("bending", (h0[r_f] / 3.0)))
+                self.constant = False
+                offset += n
+        self.n_measures = offset
+        if not rows:
+            self.weights = np.zeros(0)
+            self._J_const = sp.csr_matrix((0, 3 * n))
+            self.constant = True
+            return
+        row = np.concatenate(rows)
+        vert = np.concatenate(verts)
+        self.weights = np.concatenate(weights)
+        col = (3 * vert[:, None] + np.arange(3)[None, :]).ravel()
+        row3 = np.repeat(row, 3)
+        key = row3 * (3 * n) + col
+        uniq, self._inverse = np.unique(key, return_inverse=True)
+        self._indices = (uniq % (3 * n)).astype(np.int32)
+        urow = uniq // (3 * n)
+        self._indptr = np.concatenate([[0], np.cumsum(np.bincount(urow, minlength=offset))]).astype(np.int32)
+        self._nnz = len(uniq)
+        self._J_rest = self.jacobian(X, rest=True)
+
+    def _vertex_area(self, x):
+        f = self._faces
+        a3 = 0.5 * np.linalg.norm(np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]]), axis=1) / 3.0
+        return np.bincount(f.ravel(), weights=np.repeat(a3, 3), minlength=self.n)
+
+    def _area_gradients(self, x):
+        """(F, 3, 3): ∂A_f/∂x of each of the three vertices."""
+        f = self._faces
+        p0, p1, p2 = x[f[:, 0]], x[f[:, 1]], x[f[:, 2]]
+        nrm = np.cross(p1 - p0, p2 - p0)
+        nu = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+        return 0.5 * np.stack([np.cross(nu, p2 - p1), np.cross(nu, p0 - p2), np.cross(nu, p1 - p0)], axis=1)
+
+    def _cst_entries(self, c0, c1):
+        """(F, 9, 3): rows e_a, e_b, E₀₁ × vertices i, j, k of the Green-strain Jacobian."""
+        D = self._dm
+        g00j, g00k = c0 * D[:, 0, 0, None], c0 * D[:, 1, 0, None]
+        g11j, g11k = c1 * D[:, 0, 1, None], c1 * D[:, 1, 1, None]
+        g01j = 0.5 * (c0 * D[:, 0, 1, None] + c1 * D[:, 0, 0, None])
+        g01k = 0.5 * (c0 * D[:, 1, 1, None] + c1 * D[:, 1, 0, None])
+        s = 1.0 / np.sqrt(2.0)
+        gaj, gak = s * (g00j + g11j), s * (g00k + g11k)
+        gbj, gbk = s * (g00j - g11j), s * (g00k - g11k)
+        return np.stack([-(gaj + gak), gaj, gak, -(gbj + gbk), gbj, gbk, -(g01j + g01k), g01j, g01k], axis=1)
+
+    def _entries(self, x):
+        out = []
+        f, e, o = self._faces, self._edges, self._opp
+        for kind, extra in self._blocks:
+            if kind in ("cst", "cst-linear"):
+                xx = self.model.rest_vertices_um if kind == "cst-linear" else x
+                D = self._dm
+                d1 = xx[f[:, 1]] - xx[f[:, 0]]
+                d2 = xx[f[:, 2]] - xx[f[:, 0]]
+                c0 = d1 * D[:, 0, 0, None] + d2 * D[:, 1, 0, None]
+                c1 = d1 * D[:, 0, 1, None] + d2 * D[:, 1, 1, None]
+                out.append(self._cst_entries(c0, c1).reshape(-1, 3))
+            elif kind == "spring":
+                d = x[e[:, 1]] - x[e[:, 0]]
+                nu = d / np.linalg.norm(d, axis=1)[:, None]
+                out.append(np.stack([-nu, nu], axis=1).reshape(-1, 3))
+            elif kind == "area":
+                out.append(self._area_gradients(x).reshape(-1, 3))
+            elif kind == "bending":
+                a, b, c, d = x[e[:, 0]], x[e[:, 1]], x[o[:, 0]], x[o[:, 1]]
+                ev = b - a
+                l = np.linalg.norm(ev, axis=1)
+                n1 = np.cross(ev, c - a)
+                n2 = np.cross(a - b, d - b)
+                q1 = np.einsum("ij,ij->i", n1, n1)
+                q2 = np.einsum("ij,ij->i", n2, n2)
+                sgn = np.einsum("ij,ij->i", np.cross(n1, n2), ev) / l
+                th = np.arctan2(sgn, np.einsum("ij,ij->i", n1, n2))
+                eu = ev / l[:, None]
+                L1 = n1 * (l / q1)[:, None]
+                L2 = n2 * (l / q2)[:, None]
+
+                def dot(p, q):
+                    return np.einsum("ij,ij->i", p, q)[:, None]
+
+                ga = L1 * -dot(c - b, eu) + L2 * -dot(d - b, eu) - eu * th[:, None]
+                gb = L1 * dot(c - a, eu) + L2 * dot(d - a, eu) + eu * th[:, None]
+                gc = -l[:, None] * L1
+                gd = -l[:, None] * L2
+                g = 0.25 * np.stack([ga, gb, gc, gd], axis=1)                  # (E, 4, 3): ∂(ℓθ)/4
+                ge = np.concatenate([g, g], axis=1)                             # rows a and b
+                ga_f = self._area_gradients(x)                                  # (F, 3, 3)
+                gf = -extra[:, :, None] * np.tile(ga_f, (1, 3, 1))              # (F, 9, 3): −H0_row/3 ∂A_f
+                out.append(np.concatenate([ge.reshape(-1, 3), gf.reshape(-1, 3)]))
+        return np.concatenate(out).ravel()
+
+    def jacobian(self, x: np.ndarray, rest: bool = False) -> sp.csr_matrix:
+        """J(x) (measures × 3V, csr)."""
+        if self.n_measures == 0:
+            return sp.csr_matrix((0, 3 * self.n))
+        if self.constant and not rest and hasattr(self, "_J_rest"):
+            return self._J_rest
+        data = np.bincount(self._inverse, weights=self._entries(np.asarray(x, dtype=np.float64)), minlength=self._nnz)
+        return sp.csr_matrix((data, self._indices, self._indptr), shape=(self.n_measures, 3 * self.n))
+
+    def stiffness(self, x: np.ndarray) -> sp.csr_matrix:
+        """K_v(x) = Jᵀ W J (pN/µm, 3V × 3V)."""
+        J = self.jacobian(x)
+        return (J.T @ sp.diags(self.weights) @ J).tocsr()
+
+    def force_pN(self, x: np.ndarray, v: np.ndarray, tau_s: float) -> np.ndarray:
+        """The viscous force −τ K_v(x) v (pN, (V, 3)) of velocities ``v`` (µm/s)."""
+        J = self.jacobian(x)
+        return -tau_s * (J.T @ (self.weights * (J @ np.ravel(v)))).reshape(-1, 3)
+
+    def dissipation_pN_um_per_s(self, x: np.ndarray, v: np.ndarray, tau_s: float) -> float:
+        """τ (Jv)ᵀ W (Jv) (pN·µm/s): the power the viscous force takes from ``v``."""
+        r = self.jacobian(x) @ np.ravel(v)
+        return float(tau_s * np.sum(self.weights * r * r))
 
 
 def _color(conflict: sp.csr_matrix, seed: int = 0) -> np.ndarray:
@@ -146,18 +349,23 @@ class ViscousSolver(Solver):
         #: constraints whose velocity projection follows the solve (the rigid-motion removal of "free")
         self._post = [c for c in constraints if isinstance(c, RigidMotionConstraint)]
         n = model.n_vertices
+        self.model = model
         self.T = free_coordinates(model)
-        mirrored = [t for t in terms if isinstance(t, MIRRORED_TERMS)]
-        self.K0 = sparse_stiffness(model, mirrored) if self.tau_s > 0 else sp.csr_matrix((3 * n, 3 * n))
+        mirrored = [t for t in terms if isinstance(t, MIRRORED_TERMS)] if self.tau_s > 0 else []
+        #: the strain measures of the mirrored terms (no viscous membrane when τ = 0)
+        self.rates = StrainRates(model, mirrored)
+        self.theta = THETA if self.tau_s > 0 else 0.0
+        self.K0 = self.rates.stiffness(model.rest_vertices_um) if self.tau_s > 0 else sp.csr_matrix((3 * n, 3 * n))
         area = model.vertex_area0_um2
         w = area / area.sum()
         per = 1.5e-3 * area / model.equivalent_radius_um  # γ_i per mPa·s (pN·s/µm)
         self.drag_medium_pN_s_per_um = float(per.sum() * model.medium_viscosity_mPa_s)
         self.drag_cytosol_pN_s_per_um = float(per.sum() * model.cell_viscosity_mPa_s)
-        gamma = np.repeat(per * (model.medium_viscosity_mPa_s + model.cell_viscosity_mPa_s), 3)
+        self.gamma = np.repeat(per * (model.medium_viscosity_mPa_s + model.cell_viscosity_mPa_s), 3)
         self.mass = np.repeat(model.mass * float(mass_scale), 3) if integrator == "damped" else np.zeros(3 * n)
         self.mass_scale = float(mass_scale) if integrator == "damped" else 0.0
-        self.C = (self.tau_s * self.K0 + sp.diags(gamma)).tocsr()
+        #: the viscous operator on the rest shape, τK₀ + Γ (pN·s/µm)
+        self.C = (self.tau_s * self.K0 + sp.diags(self.gamma)).tocsr()
         self.U = self.T.T @ sp.csr_matrix(
             (np.tile(w, 3), (np.ravel(3 * np.arange(n)[None, :] + np.arange(3)[:, None]), np.repeat(np.arange(3), n))),
             shape=(3 * n, 3)).toarray()
@@ -166,27 +374,49 @@ class ViscousSolver(Solver):
         self._w = w
         self._terms = [t for t in terms if t.has_stiffness]
         self._dt = None
-        self._factor(None)
+        self.factorizations = 0
+        self.cg_iterations = 0
+        self.solves = 0
+        #: relative residual the conjugate-gradient solve stops at
+        self.cg_tolerance = CG_TOLERANCE
+        self._refactor = False
+        self._factor(None, model.rest_vertices_um, self.K0)
         limit = self._power_limit(model)
         dt = choose_dt(dt_s, limit, f"implicit-viscosity {integrator} step", source,
                        cap_s=self.tau_s / STEPS_PER_RETARDATION if self.tau_s > 0 else None, check_limit=check_limit)
         super().__init__(model, dt, limit)
-        self._factor(dt)
+        self._factor(dt, model.rest_vertices_um, self.K0)
+
+    def limit_of(self, estimate) -> float:
+        """The explicit forces' limit this step measured on its own operator (an estimate of
+        M⁻¹K alone does not apply to it)."""
+        return self.limit_s
 
     def force_constraints(self, constraints: list) -> list:
         """All but the volume constraint, whose multiplier the solve computes."""
         return [c for c in constraints if c is not self.volume]
 
     # ---- the linear algebra
-    def _factor(self, dt: float | None) -> None:
-        """Factor A₀ = Tᵀ(M/dt + C)T (+ a tiny multiple of I) and the rank-3 translation terms."""
-        a = self.C + (sp.diags(self.mass / dt) if dt else 0)
+    def _stiffness_weight(self, dt: float | None) -> float:
+        """τ + θ dt: the factor of K_v in the step's operator (τ alone for the stability estimate)."""
+        return self.tau_s + (self.theta * dt if dt else 0.0)
+
+    def _factor(self, dt: float | None, x: np.ndarray, kv: sp.csr_matrix | None = None) -> None:
+        """Factor A = Tᵀ(M/dt + (τ + θdt) K_v(x) + Γ)T (+ a tiny multiple of I) and the rank-3
+        translation terms (SuperLU, minimum-degree ordering of AᵀA + A for the symmetric matrix)."""
+        if kv is None:
+            kv = self.rates.stiffness(x) if self.tau_s > 0 else self.K0
+        a = self._stiffness_weight(dt) * kv + sp.diags(self.gamma + (self.mass / dt if dt else 0.0))
         a_r = (self.T.T @ a @ self.T).tocsc()
-        reg = REGULARIZATION * float(np.abs(a_r.diagonal()).mean())
-        self._lu = splu((a_r + reg * sp.identity(a_r.shape[0], format="csc")).tocsc())
+        self._reg = REGULARIZATION * float(np.abs(a_r.diagonal()).mean())
+        self._lu = splu((a_r + self._reg * sp.identity(a_r.shape[0], format="csc")).tocsc(),
+                        permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
         self._dt = dt
+        self._x_factored = np.array(x, dtype=np.float64)
         self._Z = self._lu.solve(self.U)
         self._update_rank3()
+        self.factorizations += 1
+        self._refactor = False
 
     def _update_rank3(self) -> None:
         """S = dt·K_trap − γ_cytosol·I (3×3): the implicit trap spring and the cytosol's translation part."""
@@ -197,9 +427,91 @@ class ViscousSolver(Solver):
         self._Y = np.linalg.inv(np.eye(3) + self._S @ (self.U.T @ self._Z))
 
     def _solve(self, b: np.ndarray) -> np.ndarray:
-        """(A₀ + U S Uᵀ)⁻¹ b by Sherman–Morrison–Woodbury."""
+        """(A₀ + U S Uᵀ)⁻¹ b by Sherman–Morrison–Woodbury, A₀ the factorised operator."""
         y = self._lu.solve(b)
         return y - self._Z @ (self._Y @ (self._S @ (self.U.T @ y)))
+
+    def operator(self, x: np.ndarray, dt: float):
+        """q ↦ (Tᵀ(M/dt + (τ + θdt) K_v(x) + Γ)T + U S Uᵀ + reg) q on the shape ``x`` (reduced
+        coordinates, one column or several)."""
+        J = self.rates.jacobian(x)
+        wk = self._stiffness_weight(dt) * self.rates.weights
+        diag = self.gamma + self.mass / dt
+        T, U, S, reg = self.T, self.U, self._S, self._reg
+
+        def apply(q):
+            v = T @ q
+            av = diag[:, None] * v + J.T @ (wk[:, None] * (J @ v)) if v.ndim == 2 else \
+                diag * v + J.T @ (wk * (J @ v))
+            return T.T @ av + U @ (S @ (U.T @ q)) + reg * q
+
+        return apply
+
+    def solve(self, x: np.ndarray, b: np.ndarray, dt: float) -> np.ndarray:
+        """The step's system on the shape ``x`` for the columns of ``b`` (reduced coordinates):
+        the factorised operator's solution when K_v does not change with the shape, otherwise
+        conjugate gradients preconditioned by it (deflated on the rigid motions) to
+        ``cg_tolerance``; more than
+        REFACTOR_ITERATIONS iterations mark the operator for factorisation on the next step."""
+        self.solves += 1
+        y = self._solve(b)
+        if self.rates.constant or self.tau_s == 0:
+            return y
+        op = self.operator(x, dt)
+        r = b - op(y)
+        bn = np.maximum(np.linalg.norm(b, axis=0), 1e-300)
+        prec = self._deflated(op, x)
+        z = prec(r)
+        p = z.copy()
+        rz = np.sum(r * z, axis=0)
+        it = 0
+        while np.any(np.linalg.norm(r, axis=0) > self.cg_tolerance * bn) and it < CG_MAX_ITERATIONS:
+            q = op(p)
+            pq = np.sum(p * q, axis=0)
+            alpha = np.where(pq > 0, rz / np.where(pq > 0, pq, 1.0), 0.0)
+            y = y + alpha * p
+            r = r - alpha * q
+            z = prec(r)
+            rz_new = np.sum(r * z, axis=0)
+            beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
+            p = z + beta * p
+            rz = rz_new
+            it += 1
+        self.cg_iterations += it
+        if it > REFACTOR_ITERATIONS:
+            self._refactor = True
+        return y
+
+    def _deflated(self, op, x: np.ndarray):
+        """The factorised operator as a preconditioner, deflated on the rigid motions of the
+        current shape (translations, rotations ω × x in the free coordinates: the softest modes,
+        which the factorised shape's K_v does not annihilate): z = Q r + (I − QA) P⁻¹ (I − AQ) r,
+        Q = R (RᵀAR)⁻¹ Rᵀ (the balancing preconditioner, symmetric)."""
+        xc = x - x.mean(axis=0)
+        n = len(x)
+        modes = []
+        for d in range(3):
+            t = np.zeros((n, 3))
+            t[:, d] = 1.0
+            modes.append(t.ravel())
+            w = np.zeros(3)
+            w[d] = 1.0
+            modes.append(np.cross(w, xc).ravel())
+        R = self.T.T @ np.stack(modes, axis=1)
+        R, _ = np.linalg.qr(R)
+        AR = op(R)
+        E = R.T @ AR
+        Einv = np.linalg.pinv(0.5 * (E + E.T))
+
+        def q(v):
+            return R @ (Einv @ (R.T @ v))
+
+        def apply(r):
+            qr_ = q(r)
+            y = self._solve(r - AR @ (Einv @ (R.T @ r)))
+            return qr_ + y - q(op(y))
+
+        return apply
 
     def _power_limit(self, model: Model, iterations: int = 60) -> float:
         """2/λ_max of A⁻¹K (massless A, K the tangent stiffness of all terms on the rest shape),
@@ -231,28 +543,33 @@ class ViscousSolver(Solver):
     # ---- a step
     def step(self, state: State, control=None, dt: float | None = None) -> None:
         m = self.model
+        x = state.vertices_um()
         if dt is not None and dt != self.dt0_s:
             self.dt0_s = float(dt)
-            self._factor(self.dt0_s)
+            self._factor(self.dt0_s, x)
+        elif self._refactor:
+            self._factor(self.dt0_s, x)
         dt = self.dt0_s
         self._follow_trap(control)
         f = state.forces_pN()
-        x = state.vertices_um()
         center = control.trap_center_um if control is not None else None
         if center is not None:
             f = f - self._w[:, None] * (self.trap_stiffness_pN_per_um @ (self.centroid_um(x) - center))
         rhs = f.ravel()
         if self.mass_scale > 0:
             rhs = rhs + self.mass / dt * state.v.numpy().astype(np.float64).ravel()
-        v_r = self._solve(self.T.T @ rhs)
+        b = self.T.T @ rhs
         if self.volume is not None:
             g = self.volume.gradient_um2(state)
             g_r = self.T.T @ g.ravel()
-            y_g = self._solve(g_r)
+            sol = self.solve(x, np.column_stack([b, g_r]), dt)
+            v_r, y_g = sol[:, 0], sol[:, 1]
             p = -float(g_r @ v_r) / float(g_r @ y_g)
             v_r = v_r + p * y_g
             f = f + p * g
             self.volume.set_pressure(state, p)
+        else:
+            v_r = self.solve(x, b[:, None], dt)[:, 0]
         # the force the step balanced (the residual): with pressure and trap spring, in the free
         # coordinates (T has orthonormal columns: the poles' reactions across their axes drop out)
         f = (self.T @ (self.T.T @ f.ravel())).reshape(-1, 3)
@@ -266,8 +583,11 @@ class ViscousSolver(Solver):
         state.set_positions(x + dt * v)
 
     def describe(self) -> dict:
+        law = "linear (rest-shape tangent)" if self.rates.constant else "finite-strain (strain-rate Jacobian of the current shape)"
         return {"name": self.name, "dt_s": self.dt0_s, "stability_limit_s": self.limit_s,
-                "viscosity": "Kelvin-Voigt, implicit", "retardation_time_s": self.tau_s,
+                "viscosity": f"Kelvin-Voigt, {law}, implicit (theta = {self.theta:g})",
+                "retardation_time_s": self.tau_s,
                 "mass_scale": self.mass_scale, "drag_medium_pN_s_per_um": self.drag_medium_pN_s_per_um,
                 "drag_cytosol_pN_s_per_um": self.drag_cytosol_pN_s_per_um,
-                "stiffness_nonzeros": int(self.K0.nnz)}
+                "stiffness_nonzeros": int(self.K0.nnz), "factorizations": self.factorizations,
+                "cg_iterations": self.cg_iterations, "solves": self.solves}
