@@ -101,6 +101,27 @@ overload(cst_linear_energy, x="v[]", X="v[]", e1s="v[]", e2s="v[]", dm_inv="m[]"
 # ------------------------------------------------------------- hookean (St Venant–Kirchhoff) CST
 
 
+@wp.func
+def _deformation_columns(x: Any, i: int, j: int, k: int, dinv: Any):
+    """Columns c0, c1 of F = [x1−x0, x2−x0]·Dm⁻¹ (3×2) of the triangle (i, j, k)."""
+    d1 = x[j] - x[i]
+    d2 = x[k] - x[i]
+    return d1 * dinv[0, 0] + d2 * dinv[1, 0], d1 * dinv[0, 1] + d2 * dinv[1, 1]
+
+
+@wp.func
+def _scatter_piola(f: Any, i: int, j: int, k: int, c0: Any, c1: Any, s00: Any, s11: Any, s01: Any, dinv: Any):
+    """Nodal forces −∂W/∂x of a triangle with A0·S = [[s00, s01], [s01, s11]]: P = F·S, then
+    through Dm⁻ᵀ onto vertices j, k (and i, the negative sum)."""
+    p0 = c0 * s00 + c1 * s01
+    p1 = c0 * s01 + c1 * s11
+    gj = p0 * dinv[0, 0] + p1 * dinv[0, 1]
+    gk = p0 * dinv[1, 0] + p1 * dinv[1, 1]
+    wp.atomic_add(f, j, -gj)
+    wp.atomic_add(f, k, -gk)
+    wp.atomic_add(f, i, gj + gk)
+
+
 @wp.kernel
 def cst_hookean_force(
     x: wp.array(dtype=Any),
@@ -117,10 +138,7 @@ def cst_hookean_force(
     j = faces[t][1]
     k = faces[t][2]
     dinv = dm_inv[t]
-    d1 = x[j] - x[i]
-    d2 = x[k] - x[i]
-    c0 = d1 * dinv[0, 0] + d2 * dinv[1, 0]
-    c1 = d1 * dinv[0, 1] + d2 * dinv[1, 1]
+    c0, c1 = _deformation_columns(x, i, j, k, dinv)
     half = type(mu)(0.5)
     e00 = half * (wp.dot(c0, c0) - type(mu)(1.0))
     e11 = half * (wp.dot(c1, c1) - type(mu)(1.0))
@@ -130,13 +148,7 @@ def cst_hookean_force(
     s00 = a0 * (type(mu)(2.0) * mu * e00 + lam * tr)
     s11 = a0 * (type(mu)(2.0) * mu * e11 + lam * tr)
     s01 = a0 * (type(mu)(2.0) * mu * e01)
-    p0 = c0 * s00 + c1 * s01
-    p1 = c0 * s01 + c1 * s11
-    gj = p0 * dinv[0, 0] + p1 * dinv[0, 1]
-    gk = p0 * dinv[1, 0] + p1 * dinv[1, 1]
-    wp.atomic_add(f, j, -gj)
-    wp.atomic_add(f, k, -gk)
-    wp.atomic_add(f, i, gj + gk)
+    _scatter_piola(f, i, j, k, c0, c1, s00, s11, s01, dinv)
 
 
 @wp.kernel
@@ -150,12 +162,7 @@ def cst_hookean_energy(
     energy: wp.array(dtype=Any),
 ):
     t = wp.tid()
-    i = faces[t][0]
-    dinv = dm_inv[t]
-    d1 = x[faces[t][1]] - x[i]
-    d2 = x[faces[t][2]] - x[i]
-    c0 = d1 * dinv[0, 0] + d2 * dinv[1, 0]
-    c1 = d1 * dinv[0, 1] + d2 * dinv[1, 1]
+    c0, c1 = _deformation_columns(x, faces[t][0], faces[t][1], faces[t][2], dm_inv[t])
     half = type(mu)(0.5)
     e00 = half * (wp.dot(c0, c0) - type(mu)(1.0))
     e11 = half * (wp.dot(c1, c1) - type(mu)(1.0))
@@ -198,10 +205,7 @@ def cst_skalak_force(
     j = faces[t][1]
     k = faces[t][2]
     dinv = dm_inv[t]
-    d1 = x[j] - x[i]
-    d2 = x[k] - x[i]
-    c0 = d1 * dinv[0, 0] + d2 * dinv[1, 0]
-    c1 = d1 * dinv[0, 1] + d2 * dinv[1, 1]
+    c0, c1 = _deformation_columns(x, i, j, k, dinv)
     one = type(g)(1.0)
     c00 = wp.dot(c0, c0)
     c11 = wp.dot(c1, c1)
@@ -211,16 +215,7 @@ def cst_skalak_force(
     a0 = area0[t]
     iso = a0 * g * (i1 + one)
     cof = a0 * g * (c * i2 - one)
-    s00 = iso + cof * c11
-    s11 = iso + cof * c00
-    s01 = -cof * c01
-    p0 = c0 * s00 + c1 * s01
-    p1 = c0 * s01 + c1 * s11
-    gj = p0 * dinv[0, 0] + p1 * dinv[0, 1]
-    gk = p0 * dinv[1, 0] + p1 * dinv[1, 1]
-    wp.atomic_add(f, j, -gj)
-    wp.atomic_add(f, k, -gk)
-    wp.atomic_add(f, i, gj + gk)
+    _scatter_piola(f, i, j, k, c0, c1, iso + cof * c11, iso + cof * c00, -cof * c01, dinv)
 
 
 @wp.kernel
@@ -234,12 +229,7 @@ def cst_skalak_energy(
     energy: wp.array(dtype=Any),
 ):
     t = wp.tid()
-    i = faces[t][0]
-    dinv = dm_inv[t]
-    d1 = x[faces[t][1]] - x[i]
-    d2 = x[faces[t][2]] - x[i]
-    c0 = d1 * dinv[0, 0] + d2 * dinv[1, 0]
-    c1 = d1 * dinv[0, 1] + d2 * dinv[1, 1]
+    c0, c1 = _deformation_columns(x, faces[t][0], faces[t][1], faces[t][2], dm_inv[t])
     energy[t] = area0[t] * _skalak_density(wp.dot(c0, c0), wp.dot(c1, c1), wp.dot(c0, c1), g, c)
 
 
