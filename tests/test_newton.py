@@ -202,6 +202,38 @@ def test_a_trapped_cell_treated_as_rigid_feels_the_net_force_of_its_mesh():
     assert f[2] < 0  # downstream of both foci the trap pulls the cell back (−z)
 
 
+@pytest.mark.parametrize("solver_name", ["SolverSemiImplicit", "SolverXPBD", "SolverVBD"])
+def test_newton_solvers_take_the_plugin_forces_as_external_forces(solver_name):
+    # one step from rest of a free surface (no stiffness) and a free bead: m Δv / dt = F
+    scene = load_scene(ROOT / "scenes" / "dual_trap_dynamic.toml", {"cell.mesh_level": 1, "trap.rays_per_beam": 500})
+    b = newton.ModelBuilder(gravity=(0.0, 0.0, 0.0))
+    cell = add_cell(b, scene, membrane=False, mass_scale=1e6)
+    body = b.add_body(xform=wp.transform(wp.vec3(0.0, 0.0, 0.3), wp.quat_identity()))
+    b.add_shape_sphere(body, radius=2.0, cfg=newton.ModelBuilder.ShapeConfig(
+        density=1e-3, has_shape_collision=False, has_particle_collision=False))
+    if solver_name == "SolverVBD":
+        b.color()
+    model = b.finalize(device="cpu")
+    if solver_name != "SolverXPBD":  # XPBD needs its particle grid
+        model.particle_grid = None
+    solver = getattr(newton.solvers, solver_name)(model)
+    on_cell = RadiationForce.from_scene(model, scene, triangles=cell.triangles)
+    on_bead = RadiationForce.from_scene(model, scene, body=body, sphere_level=2)
+    s0, s1 = model.state(), model.state()
+    s0.clear_forces()
+    on_cell.apply(s0)
+    on_bead.apply(s0)
+    dt = 1e-3
+    solver.step(s0, s1, None, None, dt)
+    m = model.particle_mass.numpy()[cell.particles].astype(np.float64)
+    got = s1.particle_qd.numpy()[cell.particles].astype(np.float64) * m[:, None] / dt
+    f = on_cell.last.vertex_force_pN
+    np.testing.assert_allclose(got, f, rtol=0, atol=1e-3 * np.abs(f).max())
+    fb = on_bead.wrench[0]
+    got_b = s1.body_qd.numpy()[body][:3].astype(np.float64) * float(model.body_mass.numpy()[body]) / dt
+    np.testing.assert_allclose(got_b, fb, rtol=0, atol=1e-2 * np.linalg.norm(fb))
+
+
 def test_retrace_policies_and_the_held_load_between_retraces():
     scene, cell, model = _cell_model(level=2, rays=500, extra_particles=0)
     state = model.state()
