@@ -277,3 +277,98 @@ def test_frames_must_increase_and_match_the_mesh(tmp_path):
         rec.add_frame(3.0, deformed(2), traction_Pa=np.zeros(V + 1))
     rec.add_frame(3.0, deformed(2))
     assert sorted(read_points(rec.save())) == [0.0, 2.0, 3.0]
+
+
+# ----------------------------------------------------------------------------- a run's stage
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: the relaxation scene made small: level 2, 1 000 rays, the separation ramped 5.07 → 3.0 µm
+#: over 0.1–0.2 s, the light off at 0.3 s, 0.45 s simulated (USD code = t × 24 × slow_motion 10)
+RELAXATION_SETS = ["cell.mesh_level=2", "trap.rays_per_beam=1000", "solver.duration_s=0.45", "output.plots=false",
+                   "output.frame_every=5"]
+TIMELINE = """[[trap.timeline]]
+t_s = 0.1
+[[trap.timeline]]
+t_s = 0.2
+separation_um = 3.0
+interpolation = "linear"
+[[trap.timeline]]
+t_s = 0.3
+power_mW = 0.0
+"""
+
+
+@pytest.fixture(scope="module")
+def relaxation_stage(tmp_path_factory):
+    from warp_rbc.cli import main
+
+    d = tmp_path_factory.mktemp("relaxation")
+    text = open(os.path.join(ROOT, "scenes", "relaxation.toml"), encoding="utf-8").read()
+    start = text.index("[[trap.timeline]]")
+    end = text.index("[solver]")
+    (d / "scene.toml").write_text(text[:start] + TIMELINE + text[end:])
+    args = ["run", str(d / "scene.toml"), "--out", str(d / "run"), "--quiet"]
+    for item in RELAXATION_SETS:
+        args += ["--set", item]
+    assert main(args) == 0
+    return open_stage(d / "run" / "cell.usdc")
+
+
+def beam_attrs(stage, i):
+    prim = stage.GetPrimAtPath(f"/World/Beams/Beam_{i}")
+    return (prim.GetAttribute("warp_rbc:power_mW"), UsdGeom.Imageable(prim).GetVisibilityAttr(),
+            UsdGeom.Xformable(prim).GetOrderedXformOps()[0].GetAttr())
+
+
+def test_run_beams_follow_the_schedule_power_visibility_and_position(relaxation_stage):
+    stage = relaxation_stage
+    codes = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Cell")).GetPointsAttr().GetTimeSamples()
+    per_s = 24.0 * 10.0
+    off, ramp0, ramp1 = 0.3 * per_s, 0.1 * per_s, 0.2 * per_s
+    after = [t for t in codes if t >= off - 1e-9]
+    assert len(after) >= 2 and any(t < ramp0 for t in codes)
+    for i, sign in ((0, -1.0), (1, 1.0)):
+        power, vis, translate = beam_attrs(stage, i)
+        probes = sorted(set(after) | set(power.GetTimeSamples()) | {off, off + 0.5, codes[-1]})
+        for t in (t for t in probes if t >= off - 1e-9):
+            assert power.Get(t) == 0.0 and vis.Get(t) == UsdGeom.Tokens.invisible, t  # light off at 0.3 s
+        for t in (t for t in codes if t < off - 1e-6):
+            assert power.Get(t) == pytest.approx(89.0) and vis.Get(t) == UsdGeom.Tokens.inherited, t
+        # the focus: D = 5.07 µm to 0.1 s, a linear ramp to 3.0 µm at 0.2 s, held
+        for t_s, d in ((0.05, 5.07), (0.1, 5.07), (0.15, 4.035), (0.2, 3.0), (0.4, 3.0)):
+            x = translate.Get(t_s * per_s)[0]
+            assert x == pytest.approx(sign * d / 2, abs=1e-6), (t_s, x)
+        # a step stays a step between frames: just before the light-off knot the power is still on
+        assert power.Get(off - 2e-3) == pytest.approx(89.0)
+
+
+def test_run_colours_map_one_traction_to_one_colour_in_every_frame(relaxation_stage):
+    stage = relaxation_stage
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Cell"))
+    pv = UsdGeom.PrimvarsAPI(mesh)
+    codes = mesh.GetPointsAttr().GetTimeSamples()
+    data = stage.GetRootLayer().customLayerData
+    lo, hi = data["traction_range_Pa"]
+    assert data["traction_normalization"] == "fixed" and hi > lo
+    rng_attr = mesh.GetPrim().GetAttribute("warp_rbc:displayColorRange_Pa")
+    t_all, c_all = [], []
+    for t in codes:
+        assert tuple(rng_attr.Get(t)) == pytest.approx((lo, hi), rel=1e-6)
+        t_all.append(np.array(pv.GetPrimvar("traction_Pa").Get(t)))
+        c_all.append(np.array(mesh.GetDisplayColorPrimvar().Get(t)))
+    traction_all = np.concatenate(t_all)
+    assert lo <= traction_all.min() and traction_all.max() <= hi + 1e-6 * (hi - lo)
+    assert np.any(traction_all > 0.5 * hi) and np.all(t_all[-1] == 0)  # loaded, then dark after light-off
+    # an independent statement of "one colour, one traction": vertices of different frames with the
+    # same traction (to 1e-4 of the range) carry the same colour
+    frame = np.concatenate([np.full(len(x), k) for k, x in enumerate(t_all)])
+    colours = np.concatenate(c_all)
+    order = np.argsort(traction_all)
+    ts, fs, cs = traction_all[order], frame[order], colours[order]
+    close = (np.diff(ts) < 1e-4 * (hi - lo)) & (fs[1:] != fs[:-1])
+    assert close.sum() > 100
+    assert np.max(np.abs(cs[1:][close] - cs[:-1][close])) < 2e-3
+    assert not validate_errors(stage)
+
+
+def validate_errors(stage):
+    return [e for e in validate_stage(stage) if e.GetType() == UsdValidation.ValidationErrorType.Error]

@@ -20,6 +20,7 @@ import json
 import math
 import os
 import re
+import signal
 import socket
 import tempfile
 import time
@@ -57,6 +58,18 @@ def _fill(path: Path, tmp: Path, write: Callable[[Path], None], mode: int) -> No
     os.chmod(tmp, mode)  # mkstemp files are private (0600)
 
 
+@contextlib.contextmanager
+def deferred_signals():
+    """SIGINT and SIGTERM held back while the block runs and delivered after it: a block that
+    changes several files (or a recorder's history and its USD frame) is never cut in half."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp_path)`` on a temporary file beside ``path``, flush it to disk, give it the
     mode an ordinary new file gets (or the mode ``path`` has), then rename it onto ``path``."""
@@ -79,8 +92,9 @@ def atomic_write_many(items: Iterable[tuple[str | Path, Callable[[Path], None]]]
                 if exc.filename is None or TEMP_MARK in str(exc.filename):
                     raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
                 raise
-        for (path, _), tmp in zip(items, temps):
-            os.replace(tmp, path)
+        with deferred_signals():
+            for (path, _), tmp in zip(items, temps):
+                os.replace(tmp, path)
     finally:
         for tmp in temps:
             with contextlib.suppress(OSError):

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from . import measures
-from .io import atomic_write_many, csv_text, json_text, text_writer
+from .io import atomic_write_many, csv_text, deferred_signals, json_text, text_writer
 from .progress import Progress
 
 #: ``mode_amplitude``: the shape's displacement from rest projected on its displacement at the
@@ -106,11 +106,12 @@ class Recorder:
         values = [state.step, state.time_s if self.physical_time else np.nan, ext["major_axis_um"],
                   ext["minor_axis_um"], ext["z_extent_um"], measures.volume_um3(x, self.faces), residual, retraces,
                   pressure_Pa, energy, mode_amplitude]
-        for k, v in zip(HISTORY_COLUMNS, values):
-            self.history[k].append(np.nan if v is None else v)
-        self._last_step = state.step
-        if self.usd is not None:
-            self.usd.add_frame(self.time_code(state), x, traction_Pa)
+        with deferred_signals():  # a row and its USD frame, or neither
+            for k, v in zip(HISTORY_COLUMNS, values):
+                self.history[k].append(np.nan if v is None else v)
+            self._last_step = state.step
+            if self.usd is not None:
+                self.usd.add_frame(self.time_code(state), x, traction_Pa)
         if self.rows % self.checkpoint_every == 0:
             self.checkpoint()
         self.progress.update(state.step, residual, ext["major_axis_um"],

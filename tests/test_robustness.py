@@ -1,0 +1,175 @@
+"""A run stopped at any moment leaves files that agree; a folder is one run's; a full disk ends
+with one line.
+
+- kill -9 and SIGINT at random moments (seeded): summary.json, history.csv and cell.usdc always
+  parse and describe the same last step (summary ``steps`` = the last history row = the last USD
+  frame); SIGINT says so in summary.json and leaves no temporary; a SIGKILL's temporary (only if
+  it struck mid-write) is marked and removed by the next run into the folder;
+- a second run into a folder a live run is writing is refused with one line (exit 2); a later
+  run into it replaces the earlier run's outputs (no mixing);
+- a file-size limit (RLIMIT_FSIZE, how a full disk looks to a writer) ends the run with one line,
+  exit status 4, and the files of the last complete checkpoint, still in agreement."""
+
+import csv
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from warp_rbc.cli import main
+from warp_rbc.io import LOCK_NAME, TEMP_MARK
+
+SCENE = """title = "robustness"
+[cell]
+mesh_level = 2
+[trap]
+rays_per_beam = 500
+[solver]
+max_steps = 100000000
+force_tolerance = 1e-30
+shape_tolerance = 1e-30
+[output]
+plots = {plots}
+usd = true
+frame_every = 100
+checkpoint_every = 1
+"""
+
+
+def start(scene: Path, out: Path, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "warp_rbc", "run", str(scene), "--out", str(out), "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def wait_for(path: Path, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    """Until ``proc`` holds the folder of ``path`` (its lock names it) and ``path`` exists."""
+    deadline = time.time() + timeout_s
+    lock = path.parent / LOCK_NAME
+
+    def holds():
+        try:
+            return f"pid {proc.pid} " in lock.read_text()
+        except OSError:
+            return False
+
+    while not (holds() and path.exists()):
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.time() < deadline, f"{path} never appeared"
+        time.sleep(0.02)
+
+
+def usd_frames(path: Path) -> list[float]:
+    from pxr import Sdf, Usd, UsdGeom
+
+    stage = Usd.Stage.Open(Sdf.Layer.OpenAsAnonymous(str(path)))
+    return list(UsdGeom.Mesh(stage.GetPrimAtPath("/World/Cell")).GetPointsAttr().GetTimeSamples())
+
+
+def agreeing_files(out: Path) -> dict:
+    """Parse the three files and check they describe the same last step; returns the summary."""
+    summary = json.loads((out / "summary.json").read_text())
+    with open(out / "history.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    frames = usd_frames(out / "cell.usdc")
+    assert rows, "no history rows"
+    assert summary["steps"] == int(rows[-1]["step"]), (summary["steps"], rows[-1]["step"])
+    assert summary["history_rows"] == len(rows) == summary["usd_frames"] == len(frames)
+    assert frames == [float(k) for k in range(len(rows))]  # equilibrium run: time code = row index
+    assert summary["last_time_code"] == frames[-1]
+    return summary
+
+
+@pytest.mark.parametrize("n", [4, pytest.param(12, marks=pytest.mark.slow)])
+def test_kill_and_interrupt_at_random_moments_leave_agreeing_files(tmp_path, n):
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE.format(plots="false"))
+    out = tmp_path / "out"
+    rng = random.Random(20100510 + n)
+    outcomes = []
+    for k in range(n):
+        how = signal.SIGKILL if k % 2 == 0 else signal.SIGINT
+        proc = start(scene, out)
+        try:
+            wait_for(out / "summary.json", proc)  # the first checkpoint (a fresh run removed the last one's)
+            time.sleep(rng.uniform(0.0, 1.5))
+            proc.send_signal(how)
+            status = proc.wait(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        summary = agreeing_files(out)
+        left = [p.name for p in out.iterdir() if p.name not in ("summary.json", "history.csv", "cell.usdc",
+                                                                  "scene.toml")]
+        if how == signal.SIGINT:
+            assert status == 130 and summary["partial"] is True and summary["stopped"] == "interrupted"
+            assert left == [], left
+        else:
+            assert status == -signal.SIGKILL and summary["partial"] is True
+            assert all(TEMP_MARK in name or name == LOCK_NAME for name in left), left
+        outcomes.append((how, summary["steps"]))
+    assert len({steps for _, steps in outcomes}) > 1  # the moments were different ones
+    # the next run into the folder sweeps what a killed one left, and ends cleanly
+    scene.write_text(SCENE.format(plots="false").replace("max_steps = 100000000", "max_steps = 200"))
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["cell.usdc", "history.csv", "scene.toml", "summary.json"]
+    assert agreeing_files(out)["partial"] is False
+
+
+def test_a_second_live_run_into_the_folder_is_refused(tmp_path, capsys):
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE.format(plots="true"))
+    out = tmp_path / "out"
+    first = start(scene, out)
+    try:
+        wait_for(out / "summary.json", first)
+        before = sorted(p.name for p in out.iterdir())
+        assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert f"--out:{out}: another run is writing this folder (run, pid {first.pid} on" in err, err
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+        assert all(name in before for name in (p.name for p in out.iterdir()))  # nothing of the second run
+        assert first.poll() is None  # the first goes on
+        first.send_signal(signal.SIGINT)
+        assert first.wait(timeout=60) == 130
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    # a later run replaces the earlier run's outputs: no history.png of a run without plots
+    (out / "history.png").write_bytes(b"from the first run")
+    (out / "notes.txt").write_text("the user's own file")
+    scene.write_text(SCENE.format(plots="false").replace("max_steps = 100000000", "max_steps = 100"))
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["cell.usdc", "history.csv", "notes.txt", "scene.toml",
+                                                     "summary.json"]
+
+
+CHILD = """
+import resource, sys
+resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))
+from warp_rbc.cli import main
+sys.exit(main(["run", {scene!r}, "--out", {out!r}, "--quiet"]))
+"""
+
+
+def test_a_full_disk_ends_with_one_line_and_agreeing_files(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE.format(plots="false").replace("max_steps = 100000000", "max_steps = 20000"))
+    out = tmp_path / "out"
+    limit = 60_000  # bytes per file: the USD stage outgrows it after a few frames, the CSV does not
+    proc = subprocess.run([sys.executable, "-c", CHILD.format(limit=limit, scene=str(scene), out=str(out))],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 4, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert lines[0].startswith(f"warp-rbc: error: cannot write {out}/cell.usdc: ") and "File too large" in lines[0]
+    summary = agreeing_files(out)
+    assert summary["partial"] is True and (out / "cell.usdc").stat().st_size <= limit
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
