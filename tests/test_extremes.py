@@ -109,14 +109,15 @@ def test_summary_json_is_strict_json(tmp_path):
 
 @pytest.mark.parametrize("Eh", [0.1, 1.0, 1000.0])
 def test_stiffness_extremes_static(Eh, tmp_path):
-    outcome, _ = run(scene(membrane={"Eh_uN_per_m": Eh}), tmp_path, expect_ok=Eh >= 1000)
+    outcome, _ = run(scene(membrane={"Eh_uN_per_m": Eh}), tmp_path, expect_ok=Eh >= 1.0)
     if Eh >= 1000:  # 60× stiffer than an RBC: a small, converged stretch along the beams' axis
         assert outcome["converged"] and 0 < outcome["deformation_percent"] < 0.5
+    elif Eh >= 1.0:  # 16× softer than an RBC: the step follows the stiffening stretch to equilibrium
+        assert outcome["converged"] and outcome["deformation_percent"] > 20
     else:
-        # softer than any cell: the explicit step, sized on the rest shape, cannot follow the
-        # stiffening stretched membrane (README, "Known limits"); the run stops at the first health
-        # check with a typed error naming the step and what went wrong, and leaves readable files
-        assert_stopped(outcome, ("runaway elastic energy", "inverted triangles"))
+        # 160× softer: no equilibrium holds the paper's load; the run stops after the step was cut
+        # 64-fold, with the physical cause, and leaves readable files
+        assert_stopped(outcome, ("stretches the membrane without bound",))
 
 
 def test_stiffness_extremes_analytic_scale_as_1_over_Eh(tmp_path):
@@ -143,10 +144,9 @@ def test_power_2000_mW(tmp_path):
         _, sim = run(scene(mode="analytic", trap={"power_mW": p}, usd=False), tmp_path, expect_ok=True)
         fields.append((sim.vertices - sim.model.rest_vertices_um) / p)
     assert np.allclose(fields[0], fields[1], rtol=1e-5, atol=1e-6 * np.abs(fields[0]).max())
-    # ... while the nonlinear membrane outruns the explicit step sized on the rest shape (README,
-    # "Known limits"): a typed stop at the first health check
-    outcome, _ = run(scene(trap={"power_mW": 2000.0}), tmp_path)
-    assert_stopped(outcome, ("non-finite positions", "inverted triangles"))
+    # ... and the nonlinear membrane, its step lowered as it stiffens, reaches an equilibrium
+    outcome, _ = run(scene(trap={"power_mW": 2000.0}), tmp_path, expect_ok=True)
+    assert outcome["converged"] and outcome["deformation_percent"] > 5
 
 
 def test_negative_power_is_refused():
@@ -233,9 +233,9 @@ def test_grazing_and_total_internal_reflection_paths(tmp_path):
     assert sim.optics.last.interface_events > 0 and sim.optics.last.vertex_traction_Pa.max() <= 1e-12
     outcome, _ = run(scene(cell={"refractive_index": 1.2}, trap={"NA": 0.99 * N1, "separation_um": 1.9 * RHO}),
                      tmp_path)
-    # pulled inward by 20× the paper's index contrast, the membrane buckles past the explicit
-    # step sized on the rest shape (README, "Known limits"): a typed stop
-    assert_stopped(outcome, ("inverted triangles",))
+    # pulled inward by 20× the paper's index contrast in the widest cones, the membrane buckles:
+    # a typed stop that says so
+    assert_stopped(outcome, ("the membrane buckles",))
 
 
 # ---- resolution and shape

@@ -63,17 +63,30 @@ def test_explicit_dt_above_the_limit_is_refused(integrator):
 
 
 @pytest.mark.parametrize("integrator", ["damped", "overdamped"])
-def test_forced_blow_up_raises_instability_error(integrator):
+def test_forced_blow_up_raises_instability_error_with_a_fixed_step(integrator):
     # reference: dt = 3× the limit makes the stiffest mode grow every step
     sim = Simulation(_scene(integrator=integrator))
     solver = make_solver(sim.model, integrator, 3 * sim.solver.limit_s, sim.stiffness, check_limit=False)
     sp = Stepper(sim.model, sim.terms, sim.constraints, solver)
+    sp.max_backoffs = 0  # a fixed step
     with pytest.raises(InstabilityError) as err:
         sp.relax(sim.state, 5000, 1e-12, 1e-12)
     e = err.value
     assert e.step > 0 and e.time_s is not None and e.time_s > 0
     assert any(w in e.cause for w in ("inverted", "non-finite", "runaway"))
     assert f"step {e.step}" in str(e)
+
+
+@pytest.mark.parametrize("integrator", ["damped", "overdamped"])
+def test_the_step_backs_off_below_the_limit_and_converges(integrator):
+    # the same 3× step with the loop's backoff: each unhealthy check restores the last healthy
+    # state and halves the step, 3 → 1.5 → 0.75 × the limit, where the scheme is stable again
+    sim = Simulation(_scene(integrator=integrator, tol=1e-5))
+    limit = sim.solver.limit_s
+    solver = make_solver(sim.model, integrator, 3 * limit, sim.stiffness, check_limit=False)
+    sp = Stepper(sim.model, sim.terms, sim.constraints, solver)
+    info = sp.relax(sim.state, 20000, 1e-5, 1e-5)
+    assert info.converged and sp.backoffs == 2 and sp.dt_s == pytest.approx(0.75 * limit)
 
 
 def test_auto_dt_is_inside_the_limit_and_scales_with_stiffness():

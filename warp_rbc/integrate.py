@@ -139,15 +139,29 @@ class Solver:
         return float(self.ctrl.numpy()[K.DT])
 
     def step(self, state: State, control=None, dt: float | None = None) -> None:
-        """One step of ``dt`` (s; the solver's own dt0 when None — FIRE adapts it itself)."""
-        if dt is not None and dt != self.dt0_s and self.physical_time:
-            self.dt0_s = float(dt)
-            self.reset()
+        """One step of nominal ``dt`` (s; the solver's own dt0 when None). A changed dt is taken
+        on (the loop's backoff and re-estimates change it); FIRE adapts its step below it."""
+        if dt is not None and dt != self.dt0_s:
+            self._set_dt(float(dt))
         prog = self._programs.get(id(state))
         if prog is None or prog[0] is not state:
             prog = self._programs[id(state)] = (state, self._record(state))
         for call in prog[1]:
             call()
+
+    def _set_dt(self, dt: float) -> None:
+        """Take the nominal step ``dt`` (s) from now on."""
+        self.dt0_s = dt
+        c = self.ctrl.numpy()
+        c[K.DT] = dt
+        self.ctrl.assign(c)
+
+    def save(self):
+        """What :meth:`load` needs to put the solver back (its device-side control values)."""
+        return self.ctrl.numpy().copy()
+
+    def load(self, saved) -> None:
+        self.ctrl.assign(saved)
 
     def _record(self, state):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -159,7 +173,9 @@ class Solver:
 class FireSolver(Solver):
     """FIRE 2.0: N_delay = 20, f_inc = 1.1, f_dec = 0.5, α_start = 0.25, f_α = 0.99,
     dt_max = half the stability limit (steps closer to the limit keep the stiffest modes ringing,
-    and the restarts they trigger stall the slow modes), dt_min = 0.02 dt0."""
+    and the restarts they trigger stall the slow modes) or the scene's explicit ``solver.dt_s``,
+    dt_min = 0.02 dt0. The nominal dt is dt_max: a new one rescales dt_max, dt_min and the
+    current adaptive step together."""
 
     name = "fire"
     N_DELAY, F_INC, F_DEC, ALPHA_START, F_ALPHA = 20, 1.1, 0.5, 0.25, 0.99
@@ -181,6 +197,24 @@ class FireSolver(Solver):
         c[K.DT] = self.dt0_s
         c[K.ALPHA] = self.ALPHA_START
         self.ctrl.assign(c)
+
+    def _set_dt(self, dt: float) -> None:
+        ratio = dt / self.dt0_s
+        p, c = self.params.numpy(), self.ctrl.numpy()
+        p[0] *= ratio
+        p[1] *= ratio
+        c[K.DT] *= ratio
+        self.params.assign(p)
+        self.ctrl.assign(c)
+        self.dt0_s = dt
+
+    def save(self):
+        return self.ctrl.numpy().copy(), self.params.numpy().copy(), self.dt0_s
+
+    def load(self, saved) -> None:
+        ctrl, params, self.dt0_s = saved
+        self.ctrl.assign(ctrl)
+        self.params.assign(params)
 
     def _record(self, state):
         m = self.model
@@ -231,4 +265,6 @@ def make_solver(model: Model, integrator: str, dt_s: float | str, estimate: Stif
     cls = SOLVERS[integrator]
     limit = cls.limit_of(estimate)
     dt = choose_dt(dt_s, limit, f"{integrator} integrator", source, check_limit=check_limit)
+    if cls is FireSolver and dt_s != "auto":  # an explicit dt caps FIRE's largest step too
+        return FireSolver(model, dt, limit, dt_max_s=dt)
     return cls(model, dt, limit)

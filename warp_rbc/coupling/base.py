@@ -18,16 +18,33 @@ import warp as wp
 
 from .. import measures
 from ..errors import InstabilityError
+from ..integrate import AUTO_SAFETY, StiffnessEstimate, largest_eigenvalue
 from ..kernels import integrate as KI
 from ..launches import launch
 from ..model import Model, State
+from ..term import stiffness_times
 from ..timeline import Schedule
 from ..volume import VolumeConstraint, VolumePenaltyTerm
 
 #: a run stops as unstable when the elastic energy exceeds this × Eh × A0 (≈ 100 % strain everywhere)
 ENERGY_RUNAWAY_FACTOR = 1.0
+#: an unhealthy check restores the last healthy state and halves the step, this many times at most
+MAX_BACKOFFS = 6
+#: the stability limit is estimated again once a vertex moved this many mean edges since the last
+#: estimate; the step is lowered when the new limit leaves less than this margin over it
+REESTIMATE_MOVE_EDGES = 0.1
+REESTIMATE_MARGIN = 1.4
+#: power iterations of a re-estimate, warm-started from the last eigenvector
+REESTIMATE_ITERATIONS = 8
 #: steps between checks of health, residual and shape
 CHECK_EVERY = 20
+#: a relaxation without a schedule stops as stalled when its residual has not fallen below
+#: STALL_FACTOR × its best value in STALL_CHECKS checks (10 000 steps at CHECK_EVERY): the load
+#: or the shape oscillates (a ray count so low that the rays hop between faces as the mesh moves,
+#: a narrow cone whose few hits jump) and more steps would not settle it. The shipped scenes
+#: halve their residual every few hundred steps.
+STALL_CHECKS = 500
+STALL_FACTOR = 0.5
 
 
 @dataclass
@@ -37,6 +54,8 @@ class RelaxInfo:
     residual: float
     shape_change: float
     wall_time_s: float
+    #: why it stopped: "converged", "stalled: …", "solver.max_steps …", "solver.duration_s …", …
+    reason: str = ""
 
 
 class Stepper:
@@ -54,6 +73,16 @@ class Stepper:
         self._force_constraints = solver.force_constraints(constraints) if solver is not None else list(constraints)
         self._health = wp.zeros(2, dtype=wp.int32, device=model.device)
         self._ke = wp.zeros(1, dtype=wp.float64, device=model.device)
+        #: the nominal step (s): the solver's, lowered by backoffs and re-estimates
+        self.dt_s = solver.dt0_s if solver is not None else None
+        #: steps the loop took back after an unhealthy check (at most ``max_backoffs``), and
+        #: re-estimates that lowered the step
+        self.max_backoffs = MAX_BACKOFFS
+        self.backoffs = 0
+        self.reestimates = 0
+        self._estimate_x: np.ndarray | None = None
+        self._eigvec: np.ndarray | None = None
+        self._scratch: State | None = None
 
     def assemble(self, state: State) -> None:
         state.f.zero_()
@@ -65,7 +94,7 @@ class Stepper:
     def step(self, state: State) -> None:
         self.assemble(state)
         solver = self.solver
-        dt = solver.dt0_s
+        dt = self.dt_s
         solver.step(state, self.control, dt)
         state.step += 1
         if solver.physical_time:
@@ -118,27 +147,117 @@ class Stepper:
                                                     f"(> {cap:.4g} = Eh × rest area)")
         return energy
 
+    # ---- a step that follows the state
+    def _snapshot(self, state: State):
+        return (state.x.numpy().copy(), state.v.numpy().copy(), state.step, state.time_s, self.solver.save())
+
+    def _restore(self, state: State, snap) -> None:
+        x, v, state.step, state.time_s, saved = snap
+        state.x.assign(x)
+        state.v.assign(v)
+        self.solver.load(saved)
+        for c in self.constraints:
+            c.refresh(state)
+
+    def _maybe_reestimate(self, state: State, x: np.ndarray) -> None:
+        """Estimate the explicit stability limit again on the current shape once it moved
+        REESTIMATE_MOVE_EDGES mean edges since the last estimate (a few power iterations from the
+        last eigenvector); lower the step when the limit leaves less than REESTIMATE_MARGIN over
+        it. Explicit solvers only (the implicit viscous step measures its own)."""
+        solver = self.solver
+        if not hasattr(solver, "limit_of"):
+            return
+        if self._estimate_x is None:
+            self._estimate_x = x
+            return
+        moved = float(np.max(np.linalg.norm(x - self._estimate_x, axis=1)))
+        if moved < REESTIMATE_MOVE_EDGES * self.model.mean_edge_um:
+            return
+        self._estimate_x = x
+        terms = [t for t in self.terms if t.has_stiffness]
+        if self._scratch is None:
+            self._scratch = self.model.state(x)
+        scratch = self._scratch
+        mass = self.model.mass[:, None]
+        u0 = self._eigvec if self._eigvec is not None else np.random.default_rng(0).standard_normal(x.shape)
+        box: dict = {}
+
+        def solve_b(k):
+            box["u"] = k / mass
+            return box["u"]
+
+        lam = largest_eigenvalue(lambda u: stiffness_times(scratch, terms, x, u), solve_b,
+                                 lambda u: float(np.sum(mass * u * u)), u0, REESTIMATE_ITERATIONS)
+        self._eigvec = box.get("u", u0)
+        rate = self.model.drag / self.model.mass
+        limit = solver.limit_of(StiffnessEstimate(max(lam, 1e-300), float(rate.min()), REESTIMATE_ITERATIONS))
+        if limit < REESTIMATE_MARGIN * self.dt_s:
+            while self.dt_s > AUTO_SAFETY * limit:  # halvings keep a schedule's knots on step boundaries
+                self.dt_s *= 0.5
+            self.reestimates += 1
+
+    def _no_equilibrium(self, state: State, exc: InstabilityError) -> InstabilityError:
+        """The physical cause when halving the step did not help: the strain the membrane reached."""
+        from ..geometry import face_normals_areas
+
+        x = state.vertices_um()
+        _, area = face_normals_areas(x, self.model.faces)
+        ratio = area / self.model.face_area0_um2
+        e = self.model.membrane.Eh_uN_per_m
+        if "inverted" in exc.cause:
+            why = ("the membrane buckles: triangles fold over under the load's compression (no smooth "
+                   f"equilibrium of Eh = {e:g} µN/m with κ = {self.model.membrane.bending_modulus_pN_um:g} pN·µm "
+                   "at this resolution)")
+        elif ratio.max() > 2.0:
+            why = (f"the load stretches the membrane without bound (a triangle's area grew {ratio.max():.2g}-fold): "
+                   f"no equilibrium of Eh = {e:g} µN/m under it")
+        elif ratio.min() < 0.5:
+            why = (f"the load crushes the membrane (a triangle's area fell to {ratio.min():.2g} of its rest value): "
+                   f"the surface buckles under it (Eh = {e:g} µN/m)")
+        else:
+            why = "the membrane's state left the range its elastic law holds"
+        return InstabilityError(exc.step, exc.time_s, f"{why}; {exc.cause} with the time step cut "
+                                                      f"{2 ** self.backoffs}-fold")
+
     def relax(self, state: State, max_steps: int, force_tolerance: float, shape_tolerance: float,
-              on_check=None, retrace=None, chunk=None) -> RelaxInfo:
+              on_check=None, retrace=None, chunk=None, stall_checks: int | None = None) -> RelaxInfo:
         """Step until residual < force_tolerance and the relative change of the vertex extents
         between checks < shape_tolerance (checked every ``check_every`` steps), or max_steps.
         ``retrace(state, x, settled)``, when given, is asked at every check whether it renewed a
         load (the optics): a run that would have settled goes on while it says so. ``chunk(state)``,
-        when given, caps the steps to the next check (a schedule's next event)."""
+        when given, caps the steps to the next check (a schedule's next event).
+
+        An unhealthy check (NaN, inverted triangles, runaway energy) restores the state of the
+        last healthy check and halves the step, up to MAX_BACKOFFS times; then the run stops with
+        an InstabilityError naming the physical cause. The explicit step is lowered as the shape
+        stiffens (:meth:`_maybe_reestimate`). ``stall_checks``: stop (reason "stalled: …") when
+        the residual has not fallen below STALL_FACTOR × its best in that many checks."""
         t0 = time.perf_counter()
         for c in self.constraints:
             c.refresh(state)
         prev = measures.vertex_extents_um(state.vertices_um())
         done, res, change, converged = 0, float("inf"), float("inf"), False
+        checks, best, best_at, recent = 0, float("inf"), 0, []
+        reason = "budget"
         while done < max_steps:
             n = min(self.check_every, max_steps - done)
             if chunk is not None:
                 n = max(1, min(n, chunk(state)))
+            snap = self._snapshot(state)
             for _ in range(n):
                 self.step(state)
+            try:
+                energy = self.check_health(state)
+            except InstabilityError as exc:
+                if self.backoffs >= self.max_backoffs:
+                    raise self._no_equilibrium(state, exc) from None
+                self._restore(state, snap)
+                self.dt_s *= 0.5
+                self.backoffs += 1
+                continue
             done += n
-            energy = self.check_health(state)
             x = state.vertices_um()
+            self._maybe_reestimate(state, x)
             res = self.residual(state)
             ext = measures.vertex_extents_um(x)
             change = float(np.max(np.abs(ext - prev)) / np.max(ext))
@@ -146,12 +265,23 @@ class Stepper:
             if on_check is not None:
                 on_check(state, res, energy, x)
             settled = res < force_tolerance and change < shape_tolerance
+            checks += 1
+            if res < STALL_FACTOR * best or best == float("inf"):
+                best, best_at = res, checks
+            recent = (recent + [res])[-100:]
+            if stall_checks is not None and not settled and checks - best_at >= stall_checks:
+                reason = (f"stalled: the residual has not fallen below {STALL_FACTOR:g} × its best ({best:.3g}) in "
+                          f"{checks - best_at} checks ({(checks - best_at) * self.check_every} steps); over the last "
+                          f"{len(recent)} checks it swings between {min(recent):.3g} and {max(recent):.3g} "
+                          f"(an oscillating load or shape)")
+                break
             if retrace is not None and retrace(state, x, settled):
                 continue
             if settled:
                 converged = True
+                reason = "converged"
                 break
-        return RelaxInfo(converged, done, res, change, time.perf_counter() - t0)
+        return RelaxInfo(converged, done, res, change, time.perf_counter() - t0, reason)
 
 
 class Coupling:
@@ -202,7 +332,7 @@ class Coupling:
     # ---- the schedule
     def schedule_time_s(self, state) -> float:
         """The state's time nudged past round-off, so that a knot reached by stepping counts as passed."""
-        return state.time_s + 1e-6 * self.sim.solver.dt0_s
+        return state.time_s + 1e-6 * self.sim.stepper.dt_s
 
     def follow_schedule(self, state) -> bool:
         """Write the schedule's values at the state's time into the Control and hand them to the
@@ -222,7 +352,7 @@ class Coupling:
         t_next = self.schedule.next_knot_s(self.schedule_time_s(state))
         if t_next is None:
             return self.sim.stepper.check_every
-        return int(np.ceil((t_next - state.time_s) / self.sim.solver.dt0_s - 1e-6))
+        return int(np.ceil((t_next - state.time_s) / self.sim.stepper.dt_s - 1e-6))
 
     def scheduled_check(self, state, x: np.ndarray, changed: bool) -> bool:
         """At a check after the schedule was followed: a row for a change; True while the schedule
@@ -261,8 +391,16 @@ class Coupling:
         def on_check(st, res, energy, x):
             sim.record(x, res, energy)
 
-        budget = sv.max_steps - state.step if max_steps is None else min(max_steps, sv.max_steps - state.step)
+        whole = sv.max_steps - state.step
+        budget = whole if max_steps is None else min(max_steps, whole)
+        limit = (f"solver.max_steps = {sv.max_steps} reached" if budget == whole else
+                 f"this relaxation's share of solver.max_steps ({budget} steps) used")
         if sv.duration_s > 0 and sim.physical_time:  # a time-resolved study of a set length
-            budget = min(budget, max(0, int(round((sv.duration_s - state.time_s) / sim.solver.dt0_s))))
-        return stepper.relax(state, budget, sv.force_tolerance, sv.shape_tolerance, on_check=on_check,
-                             retrace=retrace, chunk=chunk)
+            left = max(0, int(round((sv.duration_s - state.time_s) / stepper.dt_s)))
+            if left < budget:
+                budget, limit = left, f"solver.duration_s = {sv.duration_s:g} s reached"
+        info = stepper.relax(state, budget, sv.force_tolerance, sv.shape_tolerance, on_check=on_check,
+                             retrace=retrace, chunk=chunk, stall_checks=STALL_CHECKS if self.schedule is None else None)
+        if info.reason == "budget":
+            info.reason = limit
+        return info
