@@ -53,6 +53,35 @@ CROSS_CHECKS = """\
 """
 
 
+def limits_text() -> str:
+    """The resource limits and the ranges that need a reason, with their reasons."""
+    from . import fit as F
+    from .coupling.iterative import MAX_ITERATIONS
+
+    return f"""\
+## Limits and why
+
+- `trap.rays_per_beam`, `beams[i].rays` ≤ {S.MAX_RAYS_PER_BEAM:,}: each ray holds about 300 bytes
+  of host and device arrays, 3 GB per beam at the limit (the sampling noise of the traction
+  falls as 1/√rays; `warp-rbc bench` shows what more rays buy).
+- `cell.mesh_level` 1–6: level 6 has 40 962 vertices; a membrane step costs ∝ 4^level and the
+  explicit step shrinks with the edge, so level 7 (163 842 vertices) would cost at least 8 times
+  level 6. Level 0 (12 vertices) cannot carry a shape.
+- `trap.power_mW` ≤ {S.MAX_POWER_MW:g}: 10 W at the focus, far above any optical tweezers.
+- `membrane.poisson_ratio`: any −1 < ν < 1. A membrane's 2D Poisson ratio
+  ν = (K − μ)/(K + μ) tends to 1 as the area modulus K far exceeds the shear modulus μ (a red
+  cell's area modulus is about 10⁴ times its shear modulus: ν ≈ 0.9998), so 0.7 and 0.99 are physical, not bad input; such runs
+  settle (more steps: the stiff area mode sets the explicit step).
+- A run ends within its own budget: `solver.max_steps`, `solver.duration_s` in physical time,
+  the iterative loop's {MAX_ITERATIONS} retraces; a relaxation without a schedule whose residual
+  stops falling stops as stalled (`warp_rbc.coupling.base.STALL_CHECKS`: an oscillating load,
+  too few rays, a narrow cone). `summary.json` says why a run stopped (`stopped`).
+- `warp-rbc fit --data`: at most {F.MAX_DATA_ROWS} rows and {F.MAX_SEPARATIONS} distinct separations
+  (each separation is a forward run in every pass of the fit), lengths 0–{F.MAX_LENGTH_UM:g} µm (a cell
+  is a few µm across: a larger number is a unit mistake); `--max-nfev` ≥ 1.
+"""
+
+
 def _default_text(f) -> str:
     value = f.default if f.default is not MISSING else None
     if value is None:
@@ -176,7 +205,7 @@ def render() -> str:
     for name, cls in S.ARRAYS.items():
         lines += with_nested(name, f"[[{name}]]", cls)
     lines += _presets()
-    lines += [CROSS_CHECKS]
+    lines += [CROSS_CHECKS, limits_text()]
     return "\n".join(lines).rstrip("\n") + "\n"
 
 

@@ -47,15 +47,22 @@ class IterativeCoupling(Coupling):
             self.iteration_extents.append({key: a[key] for key in EXTENT_KEYS})
             change = max(abs(a[key] / b[key] - 1.0) for key in ("major_axis_um", "z_extent_um"))
             if (change < sv.shape_tolerance and info.converged) or sim.state.step >= sv.max_steps:
-                return RelaxInfo(info.converged and change < sv.shape_tolerance, info.steps, info.residual, change,
-                                 info.wall_time_s)
+                done = info.converged and change < sv.shape_tolerance
+                why = "converged" if done else (f"solver.max_steps = {sv.max_steps} reached after {k + 1} "
+                                                f"iterations (traced and equilibrium extents differ by {change:.2g})")
+                out = RelaxInfo(done, info.steps, info.residual, change, info.wall_time_s)
+                out.reason = why
+                return out
             r = x_eq - x_trace
             if aitken and r_prev is not None:
                 dr = r - r_prev
                 omega = float(np.clip(-omega * np.vdot(r_prev, dr) / max(np.vdot(dr, dr), 1e-300), 0.05, 2.0))
             x_trace = x_trace + omega * r
             r_prev = r
-        return RelaxInfo(False, info.steps, info.residual, change, info.wall_time_s)
+        out = RelaxInfo(False, info.steps, info.residual, change, info.wall_time_s)
+        out.reason = (f"{MAX_ITERATIONS} iterations without settling (traced and equilibrium extents differ by "
+                      f"{change:.2g}, shape tolerance {sv.shape_tolerance:g})")
+        return out
 
     def summary(self) -> dict:
         return {"iterations": self.iterations}
