@@ -119,6 +119,22 @@ CASES = [
     ("sweep-executor", "sweep", None, ["--param", "trap.power_mW", "--values", "1", "--executor", "mpi"],
      "--executor:mpi"),
     ("bench-set", "bench", None, sets("cell.mesh_level=9"), "cell.mesh_level"),
+    # fit data beyond the physical and resource limits (docs/scenes.md, "Limits and why")
+    ("fit-data-1e300", "fit", None, ["--data", "{dir}/huge.csv"],
+     "huge.csv:row 1 (line 2), column major_axis_um: 1e+300 µm is out of range"),
+    ("fit-separation-1e300", "fit", None, ["--data", "{dir}/far.csv"],
+     "far.csv:row 2 (line 3), column separation_um: 1e+300 µm is out of range"),
+    ("fit-std-huge", "fit", None, ["--data", "{dir}/std.csv"], "std.csv:row 1 (line 2), column std_um: 5000 µm"),
+    ("fit-5000-rows", "fit", None, ["--data", "{dir}/rows.csv"],
+     "rows.csv:row 1001 (line 1002): 5000 data rows, more than the limit of 1000"),
+    ("fit-65-separations", "fit", None, ["--data", "{dir}/seps.csv"],
+     "seps.csv:column separation_um: 65 distinct separations, more than the limit of 64"),
+    # output folders and runs to export
+    ("out-unmakeable", "run", None, ["--out", "/proc/warp_rbc_out"], "--out:/proc/warp_rbc_out: cannot be made a folder"),
+    ("forces-out-unmakeable", "forces", None, ["--out", "/proc/warp_rbc_out"], "--out:/proc/warp_rbc_out: cannot be made"),
+    ("export-scene-file", "export", None, ["--format", "vtk"], "good.toml: not a run folder or a USD stage"),
+    ("export-no-stage", "export", "{dir}/folder.obj", ["--format", "ply"], "folder.obj:cell.usdc: no USD stage"),
+    ("export-bad-stage", "export", "{dir}/junk.usdc", ["--format", "obj"], "junk.usdc: not a readable USD stage"),
 ]
 
 
@@ -129,6 +145,13 @@ def workdir(tmp_path):
     (tmp_path / "noise.stl").write_bytes(bytes(range(256)) * 12)
     (tmp_path / "folder.obj").mkdir()
     (tmp_path / "cell.off").write_text("OFF\n")
+    (tmp_path / "huge.csv").write_text("separation_um,major_axis_um\n2.54,1e300\n5.07,7.4\n")
+    (tmp_path / "far.csv").write_text("separation_um,major_axis_um\n2.54,7.2\n1e300,7.4\n")
+    (tmp_path / "std.csv").write_text("separation_um,major_axis_um,std_um\n2.54,7.2,5000\n5.07,7.4,0.05\n")
+    (tmp_path / "rows.csv").write_text("separation_um,major_axis_um\n" + "5.07,7.4\n" * 5000)
+    (tmp_path / "seps.csv").write_text("separation_um,major_axis_um\n" +
+                                       "".join(f"{0.1 * k:.1f},7.4\n" for k in range(65)))
+    (tmp_path / "junk.usdc").write_bytes(bytes(range(256)) * 4)
     return tmp_path
 
 
@@ -145,7 +168,9 @@ def test_bad_input_is_refused_with_its_key_and_nothing_written(workdir, capsys, 
                                                                extra, expected):
     monkeypatch.chdir(workdir)
     scene = workdir / "good.toml"
-    if text is not None:
+    if isinstance(text, str) and text.startswith("{dir}"):  # an existing path in the work folder
+        scene = Path(text.format(dir=workdir))
+    elif text is not None:
         scene = workdir / "scene.toml"
         scene.write_bytes(text if isinstance(text, bytes) else text.encode())
     before = tree(workdir)

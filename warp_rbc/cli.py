@@ -301,6 +301,8 @@ def cmd_export(args) -> int:
     if not run.exists():
         raise SceneError(str(run), "", "no such run folder", "a folder written by warp-rbc run")
     stage = run / "cell.usdc" if run.is_dir() else run
+    if run.is_file() and run.suffix.lower() not in (".usdc", ".usd", ".usda"):
+        raise SceneError(str(run), "", "not a run folder or a USD stage", "a folder written by warp-rbc run")
     if not stage.is_file():
         raise SceneError(str(run), "cell.usdc", "no USD stage in the folder", "a run written with output.usd = true")
     out = check_out_dir(Path(args.out) if args.out else stage.parent / "export")

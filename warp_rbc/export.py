@@ -34,7 +34,10 @@ def read_stage(path) -> dict:
 
     from .usd_export import CELL_PATH
 
-    layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    except Exception:  # pxr's Tf.ErrorException: not a stage of any USD format
+        layer = None
     if layer is None:
         raise SceneError(str(path), "", "not a readable USD stage", "a run's cell.usdc")
     stage = Usd.Stage.Open(layer)

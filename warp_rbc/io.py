@@ -163,9 +163,14 @@ class OutputFolder:
         self._fd: int | None = None
 
     def __enter__(self) -> "OutputFolder":
-        self.path.mkdir(parents=True, exist_ok=True)
-        earlier_run = _written_by_a_run(self.path)  # only a folder warp_rbc wrote before is cleaned
         lock = self.path / LOCK_NAME
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            os.close(os.open(lock, os.O_RDWR | os.O_CREAT, 0o644))
+        except OSError as exc:  # a read-only or special file system, a name that cannot be a folder
+            raise SceneError("--out", str(self.path), f"cannot be made a folder to write in "
+                             f"({exc.strerror or exc})", "a writable folder") from None
+        earlier_run = _written_by_a_run(self.path)  # only a folder warp_rbc wrote before is cleaned
         while True:
             fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
             try:
