@@ -53,3 +53,39 @@ def test_forces_refuses_scene_without_beams(tmp_path, capsys):
     assert main(["forces", str(p), "--out", str(tmp_path / "o")]) == 2
     assert f"{p}:beams" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_smoothed_traction_is_the_disc_mean_of_a_smooth_field_and_tames_noise():
+    from warp_rbc.geometry import icosphere
+    from warp_rbc.recorder import smoothed_traction_Pa
+
+    R, r = 3.5, 1.0
+    s = icosphere(R, 5)
+    x = s.vertices_um
+    cos_t = x[:, 2] / np.linalg.norm(x, axis=1)
+    # cos²θ averaged over the cap of points within r (chord) of the pole: half-angle α with
+    # 2R sin(α/2) = r, mean = (1 − cos³α) / (3 (1 − cos α)) (area element sin θ dθ)
+    alpha = 2 * np.arcsin(r / (2 * R))
+    ca = np.cos(alpha)
+    expected = (1 - ca ** 3) / (3 * (1 - ca))
+    smooth = smoothed_traction_Pa(x, s.faces, cos_t ** 2, r)
+    pole = int(np.argmax(x[:, 2]))
+    assert abs(smooth[pole] - expected) < 2e-3 * expected
+    assert abs(smooth.max() - expected) < 2e-3  # the peak of the smoothed field is the pole's cap mean
+    # independent per-vertex noise of σ = 1 Pa on a zero field: the disc of ≈ π r² / (4π R² / V)
+    # vertices shrinks it by about √N (to within a factor 2; barycentric weights are near equal)
+    noise = np.random.default_rng(3).standard_normal(len(x))
+    n_disc = np.pi * r ** 2 / (4 * np.pi * R ** 2 / len(x))
+    assert 0.5 / np.sqrt(n_disc) < smoothed_traction_Pa(x, s.faces, noise, r).std() < 2.0 / np.sqrt(n_disc)
+
+
+def test_forces_quotes_the_smoothed_peak_and_names_the_single_vertex_and_face_ones(tmp_path):
+    scene_path = tmp_path / "small.toml"
+    scene_path.write_text(SCENE)
+    out = tmp_path / "out"
+    assert main(["forces", str(scene_path), "--out", str(out), "--quiet", "--set", "output.plots=false"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    data = np.load(out / "forces.npz")
+    assert summary["traction_smoothing_radius_um"] == 1.0
+    assert summary["peak_face_traction_Pa"] == data["face_traction_Pa"].max()
+    assert 0 < summary["peak_traction_Pa"] < summary["peak_vertex_traction_Pa"]

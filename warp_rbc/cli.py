@@ -129,6 +129,7 @@ def cmd_forces(args) -> int:
         tracer = OpticalTracer(*optics_args, device=args.device)
     result = tracer.trace()
     wall = time.perf_counter() - start
+    smoothed = smoothed_traction_Pa(surface.vertices_um, surface.faces, result.vertex_traction_Pa)
     atomic_write_npz(out / "forces.npz", vertices_um=surface.vertices_um, faces=surface.faces,
                      vertex_force_pN=result.vertex_force_pN, face_traction_Pa=result.face_traction_Pa)
     summary = {
@@ -137,8 +138,7 @@ def cmd_forces(args) -> int:
         "untraced_power_fraction": result.untraced_power_fraction,
         "rays_traced": result.rays_traced,
         "interface_events": result.interface_events,
-        "peak_traction_Pa": float(smoothed_traction_Pa(surface.vertices_um, surface.faces,
-                                                       result.vertex_traction_Pa).max()),
+        "peak_traction_Pa": float(smoothed.max()),
         "traction_smoothing_radius_um": TRACTION_SMOOTHING_RADIUS_UM,
         "peak_face_traction_Pa": float(result.face_traction_Pa.max()) if len(result.face_traction_Pa) else 0.0,
         "peak_vertex_traction_Pa": float(result.vertex_traction_Pa.max()),
@@ -154,8 +154,11 @@ def cmd_forces(args) -> int:
     if scene.output.plots:
         from .figures import traction_figure
 
-        traction_figure(surface.vertices_um, surface.faces, result.vertex_traction_Pa, out / "traction.png",
-                        title=scene.title, beams=scene.beams)
+        r = TRACTION_SMOOTHING_RADIUS_UM
+        traction_figure(surface.vertices_um, surface.faces, smoothed, out / "traction.png", title=scene.title,
+                        beams=scene.beams, label=f"traction over a {r:g} µm radius (Pa)",
+                        note=f"peak traction {summary['peak_traction_Pa']:.3g} Pa (mean over a {r:g} µm radius disc; "
+                             f"one vertex: {summary['peak_vertex_traction_Pa']:.3g} Pa)")
     folder.release()
     if not args.quiet:
         f = result.net_force_pN

@@ -21,9 +21,12 @@ def save(fig, path: str | Path) -> Path:
     return out
 
 
-def traction_figure(vertices_um, faces, vertex_traction_Pa, path, title: str = "", beams=()) -> Path:
+def traction_figure(vertices_um, faces, vertex_traction_Pa, path, title: str = "", beams=(),
+                    label: str = "traction (Pa)", note: str = "") -> Path:
     """The paper's Fig. 3 style: the cell coloured by the outward normal traction (Pa, per vertex:
-    force·normal/area), in 3D and unwrapped on a θ–φ map about the centroid (θ from +z, φ from +x)."""
+    force·normal/area, or the field the caller gives, e.g. smoothed over a disc: ``label`` names
+    it), in 3D and unwrapped on a θ–φ map about the centroid (θ from +z, φ from +x); ``note``
+    (e.g. the quoted peak) goes under the title."""
     v = np.asarray(vertices_um, dtype=float)
     tri = v[faces]
     vertex_traction = np.asarray(vertex_traction_Pa, dtype=float)
@@ -53,9 +56,11 @@ def traction_figure(vertices_um, faces, vertex_traction_Pa, path, title: str = "
     mesh = ax2.tripcolor(mtri.Triangulation(phi, theta), vertex_traction, shading="gouraud", cmap=cmap, norm=norm)
     ax2.set(xlabel="φ (deg, from +x)", ylabel="θ (deg, from +z)", xlim=(-180, 180), ylim=(180, 0))
     ax2.set_title("unwrapped θ–φ map")
-    fig.colorbar(mesh, ax=ax2, label="traction (Pa)")
-    if title:
-        fig.suptitle(title)
+    fig.colorbar(mesh, ax=ax2, label=label)
+    if title or note:
+        fig.suptitle("\n".join(t for t in (title, note) if t), y=1.0 if note else 0.98)
+        if note:
+            fig.subplots_adjust(top=0.84)
     return save(fig, path)
 
 
