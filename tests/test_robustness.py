@@ -173,3 +173,46 @@ def test_a_full_disk_ends_with_one_line_and_agreeing_files(tmp_path):
     summary = agreeing_files(out)
     assert summary["partial"] is True and (out / "cell.usdc").stat().st_size <= limit
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []
+
+
+# ----------------------------------------------------------------------------- budgets
+ROOT = Path(__file__).resolve().parents[1]
+DUAL_TRAP = ROOT / "scenes" / "dual_trap_dynamic.toml"
+SMALL = {"cell.mesh_level": 2, "trap.rays_per_beam": 2000, "output.plots": False, "output.usd": False}
+
+
+def run_scene(overrides):
+    from warp_rbc.scene import load_scene
+    from warp_rbc.simulation import Simulation
+
+    scene = load_scene(DUAL_TRAP, overrides, check_run=True)
+    return Simulation(scene).run().summary
+
+
+@pytest.mark.parametrize("key, value", [("trap.rays_per_beam", 1), ("trap.NA", 0.1)])
+def test_legal_scenes_that_never_settle_stop_with_their_reason(monkeypatch, key, value):
+    # one ray per beam hops between faces as the mesh moves; NA 0.1 at level 2 swings about its
+    # equilibrium: the residual stops falling and the run says so instead of using 200 000 steps
+    import warp_rbc.coupling.base as base
+
+    monkeypatch.setattr(base, "STALL_CHECKS", 50)  # 1 000 steps: the mechanism, quickly (full size: slow test)
+    s = run_scene({**SMALL, key: value})
+    assert s["partial"] is False and s["converged"] is False and s["steps"] < 5000
+    assert s["stopped"].startswith("stalled: the residual has not fallen below 0.5 × its best")
+    assert "swings between" in s["stopped"]
+
+
+def test_poisson_ratio_near_one_settles():
+    s = run_scene({**SMALL, "membrane.poisson_ratio": 0.7})
+    assert s["converged"] and s["stopped"] == "converged" and s["steps"] < 2000
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key, value", [("trap.rays_per_beam", 1), ("trap.NA", 0.1),
+                                        ("membrane.poisson_ratio", 0.7)])
+def test_the_reported_hang_cases_end_within_their_budget(key, value):
+    # the scenes of the report, at full size (level 4, 20 000 rays): measured here, NA 0.1 settles
+    # in 3 380 steps (72 s), ν = 0.7 in 580 steps (13 s), one ray stalls after 10 040 steps
+    s = run_scene({"output.plots": False, "output.usd": False, key: value})
+    assert s["converged"] or s["stopped"].startswith("stalled:")
+    assert s["steps"] < 20_000
