@@ -19,6 +19,7 @@ LOAD_KINDS: dict[str, str] = {
     "legendre": "warp_rbc.loads:TractionLoadTerm",
     "point": "warp_rbc.loads:PointLoadTerm",
     "body": "warp_rbc.body_force:BodyForceTerm",
+    "beads": "warp_rbc.beads:BeadsTerm",
 }
 
 CONSTRAINTS: dict[str, str | None] = {

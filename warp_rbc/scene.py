@@ -251,21 +251,28 @@ class SolverSpec:
 
 @dataclass(frozen=True)
 class LoadSpec:
-    """A prescribed outward traction (Pa), a point force (pN) spread over nearby vertices, or a body
-    force (pN) spread over all vertices by their lumped mass."""
+    """A prescribed outward traction (Pa), a point force (pN) spread over nearby vertices, a body
+    force (pN) spread over all vertices by their lumped mass, or two beads pulling the cell apart."""
 
-    kind: str = _spec("uniform", "traction a, a·cos²θ, a·P_n(cos θ) about axis, a point force, or a body force",
-                      choices=tuple(LOAD_KINDS))
+    kind: str = _spec("uniform", "traction a, a·cos²θ, a·P_n(cos θ) about axis, a point force, a body force, "
+                      "or two beads pulled apart along axis", choices=tuple(LOAD_KINDS))
     amplitude_Pa: float = _spec(0.0, "amplitude a of the outward normal traction")
-    axis: Vec3 = _spec((0.0, 0.0, 1.0), "axis of θ (cos2, legendre)", **NONZERO)
+    axis: Vec3 | None = _spec(None, "axis of θ (cos2, legendre; unset: z) or of the pull (beads; unset: x)",
+                              unit="—", **NONZERO)
     degree: int = _spec(2, "degree n of the Legendre load", **_between(0, 64, integer=True))
     position_um: Vec3 = _spec((0.0, 0.0, 0.0), "point load: centre of the vertices that share the force")
-    force_pN: Vec3 = _spec((0.0, 0.0, 0.0), "point load: total force, shared equally; body: total force, "
-                           "spread by the vertices' lumped mass")
+    force_pN: Vec3 | float = _spec((0.0, 0.0, 0.0), "point load: total force, shared equally; body: total force, "
+                                   "spread by the vertices' lumped mass; beads: one number, the pull on each bead")
+    contact_diameter_um: float = _spec(2.0, "beads: diameter of each bead's contact patch on the rest shape "
+                                       "(Mills et al. 2004: 2 µm)", **POS)
     radius_um: float = _spec(0.5, "point load: the vertices within this distance of position_um share it "
                              "(at least one must be)", **POS)
     timeline: tuple[LoadTimelinePoint, ...] = _spec((), "load schedule: [[loads.timeline]] points scaling this "
                                                      "load in time (physical time)")
+
+    def __post_init__(self):
+        if self.axis is None:  # the kind's own default axis
+            object.__setattr__(self, "axis", (1.0, 0.0, 0.0) if self.kind == "beads" else (0.0, 0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -522,6 +529,7 @@ def check_consistent(scene: Scene, base_dir: Path | str | None = None):
         check_timeline_order(trap, source)
     for i, load in enumerate(scene.loads):
         check_timeline_order(load, source, f"loads[{i}].timeline")
+        check_load_force(load, source, i)
     if scene.volume.mode == "penalty" and scene.volume.bulk_modulus_Pa <= 0:
         raise SceneError(source, "volume.bulk_modulus_Pa", "penalty mode needs a bulk modulus", "a number > 0")
     if cell.shape == "mesh":
@@ -565,6 +573,20 @@ def check_timeline_order(owner, source: str = "<scene>", key: str = "trap.timeli
         if t <= before:
             raise SceneError(source, f"{key}[{i}].t_s", f"{t} s is not after the previous point "
                              f"({before} s)", "times in increasing order")
+
+
+def check_load_force(spec: LoadSpec, source: str = "<scene>", index: int = 0) -> None:
+    """force_pN is a vector for point and body loads, one number (each bead's pull, >= 0) for beads."""
+    scalar = isinstance(spec.force_pN, float)
+    if spec.kind == "beads":
+        if not scalar and any(spec.force_pN):
+            raise SceneError(source, f"loads[{index}].force_pN", "beads are pulled along axis by one force each",
+                             "one number >= 0 (pN)")
+        if scalar and spec.force_pN < 0:
+            raise SceneError(source, f"loads[{index}].force_pN", f"{spec.force_pN} pN pushes the beads together",
+                             "one number >= 0 (pN)")
+    elif scalar:
+        raise SceneError(source, f"loads[{index}].force_pN", f"a {spec.kind} load's force is a vector", "[x, y, z]")
 
 
 def point_load_vertices(spec: LoadSpec, vertices_um) -> tuple[list[int], float]:
@@ -676,7 +698,11 @@ def _coerce(value, hint, meta, source, key):
     if isinstance(value, str) and value in tokens:
         return value
     args = typing.get_args(hint)
-    if hint == Vec3 or Vec3 in args:
+    if Vec3 in args and float in args and isinstance(value, (int, float)) and not isinstance(value, bool):
+        out = float(value)  # a key that takes a vector or one number (beads: force_pN)
+        if not math.isfinite(out):
+            raise SceneError(source, key, f"{value} is not finite", meta.get("allowed") or "a finite number")
+    elif hint == Vec3 or Vec3 in args:
         ok = isinstance(value, list) and len(value) == 3 and all(
             isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in value)
         if not ok:
