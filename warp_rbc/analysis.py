@@ -233,7 +233,9 @@ def kelvin_voigt_creep(t_s, t_on_s: float, t_off_s: float, tau_s: float) -> np.n
 def recovery_figure(history: dict, t0_s: float, result: dict, path, title: str = "", events_s=()) -> Path:
     """Three panels (PNG, written atomically): the recovery of mode_amplitude (log scale) and of
     the shape parameter with their exponential fits; the local decay time against time with
-    the fitted τ; the major axis over the whole run with the events."""
+    the fitted τ; creep and recovery over the whole run (the major axis's excursion and the mode
+    amplitude, 1 at the release) with the Kelvin–Voigt curve of the fitted τ (load on from the
+    first row to the release) and the schedule's events."""
     from .figures import plt
 
     t = np.asarray(history["time_s"], dtype=float)
@@ -269,12 +271,25 @@ def recovery_figure(history: dict, t0_s: float, result: dict, path, title: str =
     ax.set_ylabel("local decay time −dt/d ln y (ms)")
     ax.legend(fontsize=7)
     ax = axes[2]
-    ax.plot(t, history["major_axis_um"], "-", color="0.3", label="major axis")
-    ax.plot(t, history["minor_axis_um"], "-", color="C2", label="minor axis")
+    major = np.asarray(history["major_axis_um"], dtype=float)
+    ext = major - major[0]
+    at_release = ext[after][0] if after.any() else np.nan
+    if np.isfinite(at_release) and at_release != 0:
+        tau = result["tau_s"][0]
+        t_on = float(t[0])
+        ax.plot(t, ext / at_release, "o", ms=2.5, color="0.3", label="major axis − rest, / its value at the release")
+        amp = np.asarray(history.get("mode_amplitude", np.full_like(t, np.nan)), dtype=float)
+        ax.plot(t[after], amp[after], "o", ms=2.5, color="C3", label="mode amplitude")
+        tt = np.linspace(t_on, float(t.max()), 400)
+        kv = kelvin_voigt_creep(tt, t_on, t0_s, tau) / kelvin_voigt_creep(np.array([t0_s]), t_on, t0_s, tau)[0]
+        ax.plot(tt, kv, "-", color="C0", lw=1, label=f"Kelvin–Voigt, τ = {tau * 1e3:.4g} ms")
+        ax.set_ylabel("creep and recovery (1 at the release)")
+    else:
+        ax.plot(t, major, "-", color="0.3", label="major axis")
+        ax.set_ylabel("major axis (µm)")
     for ev in events_s:
         ax.axvline(ev, color="0.7", lw=0.8, ls="--")
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("extent (µm)")
     ax.legend(fontsize=7)
     fig.tight_layout()
     out = atomic_write(Path(path), lambda p: fig.savefig(p, format="png", dpi=100))
