@@ -1,9 +1,13 @@
 """Creep and recovery in physical time: ``scenes/relaxation.toml`` (level 4, 2 × 20 000 rays,
-membrane viscosity taken implicitly) run as shipped, with its outputs; the wall time of set-up
-(sparse viscous operator, factorization, stability limit) and of the run, simulated seconds per
-wall second, steps and retraces, and the fitted recovery time against η_m/μ.
+finite-strain Kelvin–Voigt membrane taken implicitly) run as shipped, with its outputs; the wall
+time of set-up (viscous operator, factorization, stability limit) and of the run, simulated
+seconds per wall second, steps, retraces, factorizations and conjugate-gradient iterations,
+where the run's time went (profiled by function), and the fitted recovery time of
+mode_amplitude against η_m/μ. ``--viscosities`` runs the scene once per η_m and prints the
+τ-against-η table (τ of mode_amplitude, of the shape parameter, η_m/μ).
 
     python benchmarks/bench_relaxation.py [--scene scenes/relaxation.toml] [--set key=value ...]
+                                          [--profile] [--viscosities 0.35,0.7,1.4]
 
 Kernels are compiled (or loaded from the cache) by a short warm-up run first, not counted.
 """
@@ -11,6 +15,9 @@ Kernels are compiled (or loaded from the cache) by a short warm-up run first, no
 from __future__ import annotations
 
 import argparse
+import cProfile
+import io
+import pstats
 import tempfile
 import time
 from pathlib import Path
@@ -19,35 +26,77 @@ from warp_rbc.scene import load_scene
 from warp_rbc.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
+#: functions whose cumulative time the profile reports (the candidates of the run's cost)
+PROFILED = {"solve": "implicit solve (CG + back-substitutions)", "_factor": "factorisations",
+            "trace": "ray traces", "row": "history rows (smooth-fit measures)", "apply": "force terms",
+            "check_health": "health checks", "_power_limit": "stability limit (set-up)",
+            "finish": "recovery analysis and figure"}
+
+
+def run_once(scene, profile: bool = False):
+    prof = cProfile.Profile() if profile else None
+    t0 = time.perf_counter()
+    if prof:
+        prof.enable()
+    sim = Simulation(scene)
+    setup = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as out:
+        s = sim.run(out_dir=out, quiet=True).summary
+    total = time.perf_counter() - t0
+    if prof:
+        prof.disable()
+    return sim, s, setup, total, prof
+
+
+def where_the_time_went(prof) -> list[tuple[str, float]]:
+    stats = pstats.Stats(prof, stream=io.StringIO())
+    out = {}
+    for (file, _, name), (_, _, _, cum, _) in stats.stats.items():
+        if name in PROFILED and "warp_rbc" in file:
+            out[PROFILED[name]] = max(out.get(PROFILED[name], 0.0), cum)
+    return sorted(out.items(), key=lambda kv: -kv[1])
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default=str(ROOT / "scenes" / "relaxation.toml"))
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--profile", action="store_true", help="also print where the run's time went")
+    ap.add_argument("--viscosities", help="comma-separated membrane.viscosity_pN_s_per_um values: the τ-η table")
     args = ap.parse_args(argv)
     overrides = dict(item.split("=", 1) for item in args.set)
     warm = load_scene(args.scene, {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100,
                                    "output.usd": False, "output.plots": False, "solver.max_steps": 30})
     Simulation(warm).run(quiet=True)
+    if args.viscosities:
+        print("eta_m (pN s/um) | eta_m/mu (ms) | tau mode_amplitude (ms) | tau shape parameter (ms) | local decay (ms)")
+        for eta in (float(v) for v in args.viscosities.split(",")):
+            scene = load_scene(args.scene, {**overrides, "membrane.viscosity_pN_s_per_um": eta})
+            _, s, _, _, _ = run_once(scene)
+            fit = s.get("relaxation") or {}
+            sp = fit.get("shape_parameter", {})
+            ld = fit.get("local_decay_range_s", [float("nan")] * 2)
+            print(f"{eta:.4g} | {s['retardation_time_s'] * 1e3:.4g} | {fit.get('tau_s', [float('nan')])[0] * 1e3:.4g} | "
+                  f"{sp.get('tau_s', [float('nan')])[0] * 1e3:.4g} | {ld[0] * 1e3:.4g}-{ld[1] * 1e3:.4g}")
+        return
     scene = load_scene(args.scene, overrides)
-    t0 = time.perf_counter()
-    sim = Simulation(scene)
-    setup = time.perf_counter() - t0
-    with tempfile.TemporaryDirectory() as out:
-        s = sim.run(out_dir=out, quiet=True).summary
-    total = time.perf_counter() - t0
+    sim, s, setup, total, prof = run_once(scene, args.profile)
     fit = s.get("relaxation") or {}
+    solver = sim.solver.describe()
     print(f"scene {Path(args.scene).name}: level {scene.cell.mesh_level} ({s['mesh_vertices']} vertices), "
           f"{s['rays_per_beam']} rays per beam, integrator {s['integrator']}, dt {s['dt_s']:.4g} s")
-    print(f"set-up {setup:.2f} s, run {s['wall_time_s']:.2f} s, total {total:.2f} s (target <= 60 s)")
+    print(f"set-up {setup:.2f} s, run {s['wall_time_s']:.2f} s, total {total:.2f} s")
     print(f"simulated {s['sim_time_s']:.3f} s in {s['steps']} steps, {s['retraces']} retraces: "
-          f"{s['sim_time_s'] / total:.3f} simulated s per wall s; optics {s['optics_wall_time_s']:.2f} s")
+          f"{s['sim_time_s'] / total:.3f} simulated s per wall s; optics {s['optics_wall_time_s']:.2f} s; "
+          f"{solver.get('factorizations')} factorisations, {solver.get('cg_iterations')} CG iterations")
     if "tau_s" in fit:
-        print(f"recovery tau {fit['tau_s'][0] * 1e3:.2f} +- {fit['tau_err_s'][0] * 1e3:.2f} ms "
-              f"(eta_m/mu = {s['retardation_time_s'] * 1e3:.2f} ms); fitted from t = {fit['t0_s']:.3f} s, "
-              f"recovery simulated to t = {s['sim_time_s']:.3f} s "
-              f"({(s['sim_time_s'] - 1.0) / s['retardation_time_s']:.1f} tau after the light went off)")
+        ld = fit.get("local_decay_range_s", [float("nan")] * 2)
+        print(f"recovery tau ({fit['column']}) {fit['tau_s'][0] * 1e3:.2f} +- {fit['tau_err_s'][0] * 1e3:.2f} ms "
+              f"(eta_m/mu = {s['retardation_time_s'] * 1e3:.2f} ms), window {fit['window_s'][0]:.3f}-"
+              f"{fit['window_s'][1]:.3f} s, local decay time {ld[0] * 1e3:.1f}-{ld[1] * 1e3:.1f} ms")
+    if prof:
+        for what, seconds in where_the_time_went(prof):
+            print(f"  {what}: {seconds:.2f} s")
 
 
 if __name__ == "__main__":
