@@ -408,7 +408,8 @@ class ViscousSolver(Solver):
             kv = self.rates.stiffness(x) if self.tau_s > 0 else self.K0
         a = self._stiffness_weight(dt) * kv + sp.diags(self.gamma + (self.mass / dt if dt else 0.0))
         a_r = (self.T.T @ a @ self.T).tocsc()
-        self._reg = REGULARIZATION * float(np.abs(a_r.diagonal()).mean())
+        # a tiny multiple of I only where nothing else holds the rigid modes (no mass: overdamped)
+        self._reg = REGULARIZATION * float(np.abs(a_r.diagonal()).mean()) if not (dt and np.all(self.mass > 0)) else 0.0
         self._lu = splu((a_r + self._reg * sp.identity(a_r.shape[0], format="csc")).tocsc(),
                         permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
         self._dt = dt
