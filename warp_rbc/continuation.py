@@ -64,8 +64,8 @@ def solve_point(make, param: str, value, x_prev, device: str = "cpu"):
 
     scene = make(param, value)
     sim = Simulation(scene, device=device)
-    if x_prev is not None:
-        sim.state.set_positions(x_prev)
+    if x_prev is not None and np.shape(x_prev) == sim.model.rest_vertices_um.shape:
+        sim.state.set_positions(x_prev)  # a warm start (a key that changes the mesh starts cold)
     t0 = time.perf_counter()
     summary = sim.run(quiet=True).summary
     x = sim.vertices
