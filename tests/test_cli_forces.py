@@ -5,10 +5,13 @@ import tomllib
 
 import numpy as np
 
+from pathlib import Path
+
 from warp_rbc.beams import aperture_grid
 from warp_rbc.cli import main
 from warp_rbc.scene import load_scene, scene_from_dict
 
+ROOT = Path(__file__).resolve().parents[1]
 SCENE = """
 title = "small dual trap"
 [cell]
@@ -89,3 +92,20 @@ def test_forces_quotes_the_smoothed_peak_and_names_the_single_vertex_and_face_on
     assert summary["traction_smoothing_radius_um"] == 1.0
     assert summary["peak_face_traction_Pa"] == data["face_traction_Pa"].max()
     assert 0 < summary["peak_traction_Pa"] < summary["peak_vertex_traction_Pa"]
+
+
+def test_smoothed_ray_peak_matches_the_wave_optics_stress_where_single_vertices_do_not(tmp_path):
+    # the paper's Fig. 3 scene at level 3: the ray trace's disc-mean peak against the Lorenz–Mie
+    # stress of the same sphere (warp_rbc.wave, an independent computation) smoothed alike;
+    # measured at level 5, 2 × 100 000 rays: 1.339 / 1.340 Pa (ray / wave) where the single
+    # vertex and face maxima of the trace are 2.57 and 4.90 Pa
+    peaks = {}
+    for model in ("ray", "wave"):
+        out = tmp_path / model
+        assert main(["forces", str(ROOT / "scenes" / "paper_fig3.toml"), "--out", str(out), "--quiet",
+                     "--set", "cell.mesh_level=3", "--set", "trap.rays_per_beam=5000", "--set", f"optics.model={model}",
+                     "--set", "solver.mode=static", "--set", "output.plots=false"]) == 0
+        peaks[model] = json.loads((out / "summary.json").read_text())
+    ray, wave = peaks["ray"], peaks["wave"]
+    assert abs(ray["peak_traction_Pa"] / wave["peak_traction_Pa"] - 1) < 0.03, (ray, wave)
+    assert ray["peak_face_traction_Pa"] > 1.15 * wave["peak_face_traction_Pa"]  # the noise the smoothing removes

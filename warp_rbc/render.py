@@ -2,7 +2,8 @@
 ``mplot3d``): the cell's faces shaded by a fixed light and coloured by the outward normal
 traction over the run's colour range (the range ``cell.usdc`` stores), the beams' axes in red,
 three views (oblique, along −y, along −z) and the extents in the title. Cheap: one
-Poly3DCollection per view (≈ 0.3 s at mesh level 4)."""
+Poly3DCollection per view (see benchmarks/ numbers in the README: about half a second at mesh
+level 4)."""
 
 from __future__ import annotations
 
@@ -15,12 +16,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
-from .figures import save  # noqa: E402
+from .io import atomic_write  # noqa: E402
 from .usd_export import COLORMAP  # noqa: E402
 
 #: direction the light comes from (unit vector after normalisation) and the ambient share
 LIGHT_DIRECTION = (0.4, -0.6, 0.7)
 AMBIENT = 0.35
+DPI = 100
 VIEWS = (("oblique", 20, -60), ("side (x–z)", 0, -90), ("top (x–y)", 90, -90))
 
 
@@ -53,7 +55,8 @@ def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_rang
     colors = _shade(tri, rgb)
     center = v.mean(axis=0)
     half = 0.55 * float(np.ptp(v, axis=0).max())
-    fig = plt.figure(figsize=(11.0, 4.0))
+    fig = plt.figure(figsize=(10.0, 3.6))
+    fig.subplots_adjust(left=0.0, right=0.86, bottom=0.04, top=0.8, wspace=0.05)
     for k, (name, elev, azim) in enumerate(VIEWS):
         ax = fig.add_subplot(1, 3, k + 1, projection="3d")
         ax.add_collection3d(Poly3DCollection(tri, facecolors=colors, edgecolor="none"))
@@ -72,7 +75,10 @@ def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_rang
         ax.tick_params(labelsize=7)
     if norm is not None:
         sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
-        fig.colorbar(sm, ax=fig.axes, shrink=0.7, label="outward traction (Pa)")
+        fig.colorbar(sm, cax=fig.add_axes((0.89, 0.15, 0.015, 0.6)), label="outward traction (Pa)")
     ext = np.ptp(v, axis=0)
     fig.suptitle(f"{title}\nvertex extents x {ext[0]:.3f}, y {ext[1]:.3f}, z {ext[2]:.3f} µm", fontsize=10)
-    return save(fig, path)
+    try:  # a fixed layout: a tight bounding box would draw the three views twice
+        return atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=DPI))
+    finally:
+        plt.close(fig)
