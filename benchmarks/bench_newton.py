@@ -11,8 +11,9 @@ the ``balanced`` preset) is traced on a stretched shape:
 * ``Newton step``: ``SolverSemiImplicit.step`` of the cloth with the pressure and drag terms,
   without the light, for scale.
 
-Each row is the median of ``--repeat`` timings after one warm-up call (kernels compiled and
-loaded before timing). Run:  taskset -c 0 python benchmarks/bench_newton.py [--level 4] [--rays 20000]
+Each row is the median of ``--repeat`` timings, the functions called in turns, after one warm-up
+call each (kernels compiled and loaded before timing); the last row is the plugin's time outside
+the tracer's own ``trace`` (its wall time subtracted). Run:  taskset -c 0 python benchmarks/bench_newton.py [--level 4] [--rays 20000]
 (needs ``pip install "warp-rbc[newton]"``).
 """
 
@@ -28,14 +29,18 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def median_time(fn, repeat: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
+def median_times(fns, repeat: int) -> list[float]:
+    """Median wall time of each function, called in turns (A, B, C, A, B, C, …) so that a busy
+    machine slows them alike; one warm-up call each first."""
+    for fn in fns:
         fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    times = [[] for _ in fns]
+    for _ in range(repeat):
+        for fn, ts in zip(fns, times):
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
+    return [statistics.median(ts) for ts in times]
 
 
 def main(argv=None) -> None:
@@ -90,11 +95,21 @@ def main(argv=None) -> None:
         drag.apply(state)
         solver.step(state, out, None, None, 1e-9)
 
+    overhead = []
+
+    def plugin_overhead():  # the plugin's own work around the trace: gather, copies, scatter
+        t = time.perf_counter()
+        every.apply(state)
+        overhead.append(time.perf_counter() - t - every.last.wall_time_s)
+
+    t_own, t_plugin, t_ten, t_step = median_times([own_retrace, plugin, plugin_ten, newton_step], a.repeat)
+    median_times([plugin_overhead], a.repeat)
     rows = [
-        ("warp_rbc retrace (trace + copy)", median_time(own_retrace, a.repeat)),
-        ("plugin apply (retrace every call)", median_time(plugin, a.repeat)),
-        ("plugin apply, retrace_every = 10 (per call)", median_time(plugin_ten, a.repeat) / 10),
-        ("Newton step, no light (pressure + drag + solver)", median_time(newton_step, a.repeat)),
+        ("warp_rbc retrace (trace + copy)", t_own),
+        ("plugin apply (retrace every call)", t_plugin),
+        ("plugin apply, retrace_every = 10 (per call)", t_ten / 10),
+        ("Newton step, no light (pressure + drag + solver)", t_step),
+        ("plugin's own work around the trace (gather, copies, add)", statistics.median(overhead)),
     ]
     rays = len(tracer.rays)
     print(f"level {a.level} ({cell.n_vertices} vertices, {len(cell.faces)} faces), {rays} rays "

@@ -442,3 +442,18 @@ def test_bead_trap_stiffness_from_small_displacements(bead_and_reference):
     print("Newton", np.round(k, 4), "warp_rbc", np.round(k_ref, 4))
     assert np.all(k > 0)
     np.testing.assert_allclose(k, k_ref, rtol=0.02)
+
+
+@pytest.mark.slow
+def test_bead_at_level_4_matches_the_floating_trap_and_its_release_fits_the_probe():
+    ex = _example("bead_single_beam")
+    r, ref = ex.run(level=4, rays=6000), ex.compare_with_warp_rbc(level=4, rays=6000)
+    assert r["settled"] and ref["converged"]
+    assert r["equilibrium_um"][2] == pytest.approx(ref["center_um"][2], rel=0.01)
+    np.testing.assert_allclose(r["stiffness_probe_pN_per_um"], ref["stiffness_at_equilibrium_pN_per_um"], rtol=0.02)
+    # released either side: the mean of the two secant stiffnesses against the central difference
+    # (the facets make each side differ; docs/newton.md)
+    k = r["stiffness_probe_pN_per_um"]
+    print({key: v for key, v in r["release"].items() if not isinstance(v, dict)}, k)
+    assert r["release"]["x_mean_pN_per_um"] == pytest.approx(k[0], rel=0.05)
+    assert r["release"]["z_mean_pN_per_um"] == pytest.approx(k[2], rel=0.05)
