@@ -1,7 +1,7 @@
 """The finite-strain Kelvin–Voigt membrane (docs/physics.md §9.2).
 
 References: a frame-indifferent viscous stress is built from the rate of the membrane's own
-strain, so a rigid motion of any shape has zero strain rate, zero viscous force and zero
+strain (the Green strain for the hookean and Skalak triangles), so a rigid motion of any shape has zero strain rate, zero viscous force and zero
 dissipation, and internal forces of rotation-invariant measures carry no torque (angular
 momentum is conserved); at the stress-free rest shape the Gauss–Newton tangent JᵀWJ of a law
 equals its Hessian, so every mode of the linearized membrane relaxes with τ = η_m/μ; for the St
@@ -29,6 +29,7 @@ RADIUS_UM = 3.554
 MU_UN_PER_M = 6.0  # Eh = 18 µN/m, ν = 0.5
 LAWS = {
     "hookean": {"model": "hookean"},
+    "skalak": {"model": "skalak"},
     "springs": {"model": "springs", "area_modulus_uN_per_m": 6.0},
     "springs-wlc": {"model": "springs", "spring_law": "wlc"},
 }
@@ -135,10 +136,10 @@ QUICK = {"cell.mesh_level": 3, "trap.rays_per_beam": 2000, "output.usd": False, 
 
 
 def small_strain_run(law: str, tau_s: float):
-    """scenes/relaxation.toml at a tenth of its power (0.3 % stretch), no fluid drag, light off
+    """scenes/relaxation.toml at 3 mW (a 0.1 % stretch), no fluid drag, light off
     after 2τ, 5τ of recovery, rows every two steps."""
     over = {**QUICK, "membrane.model": law, "membrane.viscosity_pN_s_per_um": tau_s * MU_UN_PER_M,
-            "medium.viscosity_mPa_s": 0.0, "cell.viscosity_mPa_s": 0.0, "trap.power_mW": 8.9,
+            "medium.viscosity_mPa_s": 0.0, "cell.viscosity_mPa_s": 0.0, "trap.power_mW": 3.0,
             "solver.retrace_every": 2, "output.frame_every": 2, "solver.duration_s": 7 * tau_s}
     if law == "springs":
         over["membrane.area_modulus_uN_per_m"] = 6.0
@@ -148,7 +149,7 @@ def small_strain_run(law: str, tau_s: float):
 
 
 @pytest.mark.parametrize("law,tau_s", [("hookean", 0.01), ("hookean", 0.1), ("hookean", 1.0),
-                                       ("linear", 0.1), ("springs", 0.1),
+                                       ("linear", 0.1), ("springs", 0.1), ("skalak", 0.1),
                                        pytest.param("linear", 0.01, marks=pytest.mark.slow),
                                        pytest.param("linear", 1.0, marks=pytest.mark.slow),
                                        pytest.param("springs", 0.01, marks=pytest.mark.slow),
