@@ -133,3 +133,42 @@ def rays_of_beams(beams, n_medium: float, center_um, bound_radius_um: float) -> 
         reach = np.linalg.norm(np.asarray(beam.focus_um) - np.asarray(center_um)) + bound_radius_um
         sets.append(beam_rays(beam, n_medium, 1.5 * reach + 1.0, beam_index=i))
     return RaySet.concatenate(sets)
+
+
+def gaussian_beam_at(distance_um: float, mode_field_diameter_um: float, wavelength_nm: float, n_medium: float):
+    """The Gaussian beam leaving a single-mode fibre (waist w0 = MFD/2 at the fibre end) at
+    ``distance_um`` from it: (1/e² intensity radius w(z), wavefront radius of curvature R(z),
+    Rayleigh range z_R), all µm; z_R = π w0² n/λ, w = w0 √(1 + (z/z_R)²), R = z (1 + (z_R/z)²)
+    (Siegman, *Lasers*, ch. 17; the far-field half-angle of divergence is λ/(π n w0))."""
+    w0 = 0.5 * mode_field_diameter_um
+    z_r = np.pi * w0**2 * n_medium / (wavelength_nm * 1e-3)
+    z = float(distance_um)
+    return w0 * np.sqrt(1.0 + (z / z_r) ** 2), z * (1.0 + (z_r / z) ** 2), z_r
+
+
+def fibre_beam(fibre_end_um, direction, distance_um: float, mode_field_diameter_um: float, wavelength_nm: float,
+               power_mW: float, n_medium: float, rays: int = 20000, polarization: str = "x",
+               truncation: float = 2.0, cover_radius_um: float | None = None) -> BeamSpec:
+    """A fibre's diverging output as the ray bundle of a focus (the dual-beam stretcher of Guck et
+    al., Biophys. J. 81, 767 (2001)). Near the plane at ``distance_um`` from the fibre end (the
+    cell), the Gaussian beam is a spherical wave of radius R(z) centred on the axis with a Gaussian
+    profile of radius w(z) (:func:`gaussian_beam_at`); rays from a point R(z) before that plane
+    with the tangent aperture mapping give, on any plane, the intensity exp(−2ρ²/(ℓ·tan θ_max·f)²)
+    at distance ℓ from the point (equal-area cells: ρ ∝ r/R). So the focus goes R(z) − z behind
+    the fibre end, tan θ_max = t·w(z)/R(z) (the bundle ends at t beam radii on that plane) and
+    fill_factor = 1/t. Exact on that plane; beside it the bundle's width grows as w/R = dw/dz, the
+    Gaussian beam's own slope, so they differ at second order only (tests/test_stretcher.py).
+    ``power_mW`` is the power leaving the fibre; the bundle carries the part inside its edge,
+    P(1 − exp(−2t²)). t = ``truncation`` (default 2), or ``cover_radius_um``/w(z) when given: a
+    bundle that just covers the cell puts all of the rays the grid has on it (the rays outside
+    would miss it)."""
+    w, radius, _ = gaussian_beam_at(distance_um, mode_field_diameter_um, wavelength_nm, n_medium)
+    t = float(truncation) if cover_radius_um is None else float(cover_radius_um) / w
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    focus = np.asarray(fibre_end_um, dtype=np.float64) - (radius - distance_um) * d
+    theta_max = np.arctan(t * w / radius)
+    return BeamSpec(focus_um=tuple(float(v) for v in focus), direction=tuple(float(v) for v in d),
+                    power_mW=float(power_mW * (1.0 - np.exp(-2.0 * t * t))),
+                    NA=float(n_medium * np.sin(theta_max)), wavelength_nm=float(wavelength_nm),
+                    fill_factor=float(1.0 / t), aperture_mapping="tangent", polarization=polarization, rays=int(rays))
