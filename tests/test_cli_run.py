@@ -147,3 +147,17 @@ def test_analytic_mode_refuses_a_mesh_cell(tmp_path, capsys):
     scene.write_text('[cell]\nshape = "mesh"\nmesh_file = "c.ply"\n[trap]\n[solver]\nmode = "analytic"\n')
     assert main(["run", str(scene), "--out", str(tmp_path / "o")]) == 2
     assert "solver.mode" in capsys.readouterr().err
+
+
+def test_sweep_folder_names_from_any_value_stay_inside_out(tmp_path):
+    from warp_rbc.sweep import MAX_NAME_CHARS, plan
+
+    out = tmp_path / "sweep"
+    values = ["../../../x", "a/b", "..", "../../../x", "x" * 300, "\x00\n"]
+    tasks = plan(ROOT / "scenes" / "paper_dual_trap_normal.toml", "title", values, ["analytic"], out)
+    dirs = [Path(t.out_dir) for t in tasks]
+    assert len(set(dirs)) == len(values)  # two values alike once made safe get distinct folders
+    for d in dirs:
+        assert d.resolve().parent == (out / "analytic").resolve()
+        assert not d.name.startswith(".") and len(d.name) <= MAX_NAME_CHARS and "/" not in d.name
+    assert [d.name for d in dirs[:3]] == ["title=______x", "title=a_b", "title=_"]

@@ -216,3 +216,29 @@ def test_the_reported_hang_cases_end_within_their_budget(key, value):
     s = run_scene({"output.plots": False, "output.usd": False, key: value})
     assert s["converged"] or s["stopped"].startswith("stalled:")
     assert s["steps"] < 20_000
+
+
+def test_an_instability_leaves_a_partial_summary_that_agrees(tmp_path, monkeypatch, capsys):
+    # the blow-up itself is the extremes tests' subject; here a health check that fails from step
+    # 200 on stands for it, and the run must stop with exit 3, one line and agreeing files
+    from warp_rbc.coupling.base import Stepper
+    from warp_rbc.errors import InstabilityError
+
+    healthy = Stepper.check_health
+
+    def failing(self, state):
+        if state.step >= 200:
+            raise InstabilityError(state.step, None, "non-finite positions (NaN or inf) on 3 faces")
+        return healthy(self, state)
+
+    monkeypatch.setattr(Stepper, "check_health", failing)
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE.format(plots="false").replace("frame_every = 100", "frame_every = 20"))
+    out = tmp_path / "out"
+    assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("warp-rbc: instability at step"), err
+    summary = agreeing_files(out)
+    assert summary["partial"] is True and summary["stopped"].startswith("instability: instability at step")
+    assert summary["steps"] <= 200 and summary["history_rows"] >= 5
+    assert sorted(p.name for p in out.iterdir()) == ["cell.usdc", "history.csv", "scene.toml", "summary.json"]

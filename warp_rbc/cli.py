@@ -221,8 +221,9 @@ def cmd_sweep(args) -> int:
             raise SceneError("--values", str(v), f"not a number ({args.param} is plotted against the result)",
                              "comma-separated numbers")
     from .executors import make_runner
+    from .io import OutputFolder
 
-    with make_runner(args.executor) as runner:
+    with make_runner(args.executor) as runner, OutputFolder(out, "sweep", fresh=False):
         summaries = run_sweep(tasks, args.param, out, runner=runner, title=scene.title)
     if not args.quiet:
         for task, s in zip(tasks, summaries):
@@ -262,7 +263,9 @@ def cmd_fit(args) -> int:
     out = check_out_dir(_out_dir(args, path))
     options = {"overrides": overrides, "mode": args.mode, "device": args.device, "bounds": _parse_bounds(args.bounds),
                "diff_step": args.diff_step, "step_tolerance": args.step_tolerance, "max_nfev": args.max_nfev}
-    with make_runner(args.executor) as runner:
+    from .io import OutputFolder
+
+    with make_runner(args.executor) as runner, OutputFolder(out, "fit", fresh=False):
         if len(datas) == 1:
             reports = [fit(path, datas[0], params, runner=runner, out_dir=out, quiet=args.quiet, **options)]
         else:
@@ -293,8 +296,10 @@ def cmd_bench(args) -> int:
     size = "quick" if args.quick else args.size
     out = check_out_dir(Path(args.out) if args.out else Path("runs") / path.stem / "bench")
     from .bench import run_bench
+    from .io import OutputFolder
 
-    run_bench(path, out, size=size, overrides=overrides, device=args.device, quiet=args.quiet)
+    with OutputFolder(out, "bench", fresh=False):
+        run_bench(path, out, size=size, overrides=overrides, device=args.device, quiet=args.quiet)
     return 0
 
 

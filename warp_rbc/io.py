@@ -161,9 +161,14 @@ class OutputFolder:
         self.what = what
         self.fresh = fresh
         self._fd: int | None = None
+        self._created: Path | None = None
 
     def __enter__(self) -> "OutputFolder":
         lock = self.path / LOCK_NAME
+        top = self.path.absolute()
+        while not top.parent.exists() and top.parent != top:
+            top = top.parent
+        self._created = None if self.path.exists() else top  # the first folder this makes
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             os.close(os.open(lock, os.O_RDWR | os.O_CREAT, 0o644))
@@ -193,7 +198,7 @@ class OutputFolder:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{self.what}, pid {os.getpid()} on {socket.gethostname()}, since "
                       f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n".encode(), 0)
-        remove_temporaries(self.path, only_dead=False)
+        remove_temporaries(self.path)  # those of dead writers (a live one below, e.g. a sweep's run, keeps its own)
         if self.fresh and earlier_run:
             for name in RUN_OUTPUTS:
                 with contextlib.suppress(FileNotFoundError, IsADirectoryError):
@@ -205,8 +210,19 @@ class OutputFolder:
                 shutil.rmtree(export, ignore_errors=True)
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, kind, value, tb) -> None:
         self.release()
+        if kind is not None and issubclass(kind, SceneError) and self._created is not None:
+            # bad input found once the folder was held: leave no folder behind if nothing is in it
+            d = self.path.absolute()
+            while True:
+                try:
+                    d.rmdir()
+                except OSError:
+                    break
+                if d == self._created:
+                    break
+                d = d.parent
 
     def release(self) -> None:
         """Remove the lock file and drop the lock (a run that is killed leaves the file, unlocked)."""
