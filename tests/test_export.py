@@ -85,3 +85,12 @@ def test_export_refuses_a_folder_without_a_stage(tmp_path, capsys, args, key):
     assert main([a.format(d=tmp_path) for a in args]) == 2
     err = capsys.readouterr().err
     assert key in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "export").exists()
+
+
+def test_gif_animation_has_a_frame_per_usd_frame(run_dir, tmp_path):
+    from PIL import Image
+
+    _, frames, _ = usd_frames(run_dir / "cell.usdc")
+    assert main(["export", str(run_dir), "--format", "gif", "--out", str(tmp_path / "gif"), "--quiet"]) == 0
+    with Image.open(tmp_path / "gif" / "cell.gif") as im:
+        assert im.n_frames == min(len(frames), 48) and im.size[0] > 200

@@ -304,7 +304,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_export(args) -> int:
-    """A run's frames as per-frame meshes (PLY, OBJ, or VTK XML with a ParaView .pvd)."""
+    """A run's frames as per-frame meshes (PLY, OBJ, or VTK XML with a ParaView .pvd), or a GIF."""
     run = Path(args.run)
     if not run.exists():
         raise SceneError(str(run), "", "no such run folder", "a folder written by warp-rbc run")
@@ -370,10 +370,11 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="the small study (a few minutes); same as --size quick")
     bench.add_argument("--size", choices=["full", "quick", "tiny"], default="full",
                        help="how many and how fine the runs are (default full; tiny: a smoke test in seconds)")
-    export = sub.add_parser("export", help="a run's frames as meshes: PLY, OBJ or VTK (+ a ParaView .pvd)")
+    export = sub.add_parser("export", help="a run's frames as meshes: PLY, OBJ or VTK (+ a ParaView .pvd), or a GIF")
     export.add_argument("run", help="a run folder (or its cell.usdc)")
-    export.add_argument("--format", required=True, choices=["ply", "obj", "vtk"],
-                        help="ply (traction per vertex), obj (geometry only) or vtk (.vtu frames and cell.pvd)")
+    export.add_argument("--format", required=True, choices=["ply", "obj", "vtk", "gif"],
+                        help="ply (traction per vertex), obj (geometry only), vtk (.vtu frames and cell.pvd) or gif "
+                             "(cell.gif, a short animation)")
     export.add_argument("--out", help="output folder (default RUN/export/)")
     export.add_argument("--quiet", action="store_true", help="no message")
     return parser

@@ -1,4 +1,4 @@
-"""``warp-rbc export RUN --format ply|obj|vtk``: a run's frames as per-frame meshes for ParaView,
+"""``warp-rbc export RUN --format ply|obj|vtk|gif``: a run's frames as per-frame meshes for ParaView,
 MeshLab, Blender or any mesh tool, read from the run's ``cell.usdc`` (the time-sampled points,
 the topology and ``primvars:traction_Pa``) and written with meshio
 (https://github.com/nschloe/meshio) into ``RUN/export/`` (or ``--out``):
@@ -8,7 +8,9 @@ the topology and ``primvars:traction_Pa``) and written with meshio
 - ``vtk``: ``frame_NNNN.vtu`` (VTK XML unstructured grid, point data ``traction_Pa``) and
   ``cell.pvd``, the ParaView collection that plays them at their time (``timestep`` = the USD
   time code / ``timeCodesPerSecond``: seconds of playback, which is simulated time ×
-  ``output.slow_motion`` in a time-resolved run).
+  ``output.slow_motion`` in a time-resolved run);
+- ``gif``: ``cell.gif``, a short animation for any image viewer (warp_rbc.render: at most 48
+  frames, coloured over the stage's ``traction_range_Pa``).
 
 ``frames.csv`` maps each file to its USD time code (and that playback time). Lengths in µm, as
 in the stage. Every file is written atomically; the folder is held while it is written."""
@@ -23,7 +25,7 @@ import numpy as np
 from .errors import SceneError
 from .io import OutputFolder, atomic_write, atomic_write_csv, atomic_write_text
 
-FORMATS = {"ply": ".ply", "obj": ".obj", "vtk": ".vtu"}
+FORMATS = {"ply": ".ply", "obj": ".obj", "vtk": ".vtu", "gif": ".gif"}
 MESHIO_FORMAT = {"ply": "ply", "obj": "obj", "vtk": "vtu"}
 
 
@@ -57,7 +59,9 @@ def read_stage(path) -> dict:
                        None if tr is None else np.array(tr, dtype=np.float32)))
     if not frames:
         raise SceneError(str(path), CELL_PATH, "the stage has no frames", "a stage with time-sampled points")
-    return {"faces": faces, "frames": frames, "time_codes_per_second": float(stage.GetTimeCodesPerSecond())}
+    rng = layer.customLayerData.get("traction_range_Pa")
+    return {"faces": faces, "frames": frames, "time_codes_per_second": float(stage.GetTimeCodesPerSecond()),
+            "traction_range_Pa": tuple(float(v) for v in rng) if rng is not None else None}
 
 
 def _pvd(entries) -> str:
@@ -82,6 +86,13 @@ def export_run(run_dir, fmt: str, out_dir=None) -> Path:
         raise SceneError(str(run_dir), "cell.usdc", "no USD stage here", "a run folder written with output.usd = true")
     data = read_stage(stage_path)
     out = Path(out_dir) if out_dir is not None else stage_path.parent / "export"
+    if fmt == "gif":
+        from .render import render_animation
+
+        with OutputFolder(out, "export", fresh=False):
+            render_animation(out / "cell.gif", data["frames"], data["faces"], data.get("traction_range_Pa"),
+                             data["time_codes_per_second"])
+        return out
     width = max(4, len(str(len(data["frames"]) - 1)))
     rows, entries = [], []
     with OutputFolder(out, "export", fresh=False):

@@ -82,3 +82,55 @@ def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_rang
         return atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=DPI))
     finally:
         plt.close(fig)
+
+
+#: frames of an animation at most (evenly picked from the run's frames, the last one always)
+MAX_ANIMATION_FRAMES = 48
+ANIMATION_FPS = 8
+
+
+def render_animation(path, frames, faces, traction_range_Pa=None, time_codes_per_second: float = 24.0) -> Path:
+    """Write ``path`` (GIF, Pillow via matplotlib): the oblique view of ``frames`` [(time code,
+    points (V, 3), traction (V,) or None)], at most :data:`MAX_ANIMATION_FRAMES` of them, coloured
+    over one traction range (``traction_range_Pa``, else the range over the frames shown), with
+    each frame's playback time (time code / ``time_codes_per_second``) in its title."""
+    from matplotlib.animation import PillowWriter
+
+    f = np.asarray(faces)
+    picks = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), MAX_ANIMATION_FRAMES)).round().astype(int))
+    shown = [frames[k] for k in picks]
+    if traction_range_Pa is None:
+        values = [t for _, _, t in shown if t is not None]
+        lo = min([0.0] + [float(np.min(t)) for t in values])
+        hi = max([lo + 1e-12] + [float(np.max(t)) for t in values])
+    else:
+        lo, hi = traction_range_Pa
+    norm = matplotlib.colors.Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1e-12)
+    cmap = plt.get_cmap(COLORMAP)
+    allp = np.concatenate([p for _, p, _ in shown])
+    center = allp.mean(axis=0)
+    half = 0.55 * float(np.ptp(allp, axis=0).max())
+    fig = plt.figure(figsize=(4.2, 4.2))
+    ax = fig.add_subplot(projection="3d")
+    writer = PillowWriter(fps=ANIMATION_FPS)
+
+    def write(tmp: Path) -> None:
+        with writer.saving(fig, str(tmp), dpi=80):
+            for code, p, t in shown:
+                ax.cla()
+                tri = np.asarray(p, dtype=float)[f]
+                rgb = (cmap(norm(np.asarray(t, dtype=float)[f].mean(axis=1)))[:, :3] if t is not None
+                       else np.tile([0.78, 0.25, 0.25], (len(f), 1)))
+                ax.add_collection3d(Poly3DCollection(tri, facecolors=_shade(tri, rgb), edgecolor="none"))
+                ax.set(xlim=(center[0] - half, center[0] + half), ylim=(center[1] - half, center[1] + half),
+                       zlim=(center[2] - half, center[2] + half))
+                ax.set_box_aspect((1, 1, 1))
+                ax.view_init(elev=20, azim=-60)
+                ax.set_axis_off()
+                ax.set_title(f"t = {code / time_codes_per_second:.3g} s (playback)", fontsize=9)
+                writer.grab_frame()
+
+    try:
+        return atomic_write(path, write)
+    finally:
+        plt.close(fig)
