@@ -227,8 +227,9 @@ def cmd_sweep(args) -> int:
         summaries = run_sweep(tasks, args.param, out, runner=runner, title=scene.title)
     if not args.quiet:
         for task, s in zip(tasks, summaries):
-            print(f"{s['mode']:>9} {args.param} = {task.overrides[args.param]!s:>6}: major axis "
-                  f"{s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), {s['wall_time_s']:.2f} s")
+            print(f"{s['mode']:>9} {args.param} = {task.overrides[args.param]!s:>6}: major axis (x–y plane) "
+                  f"{s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), z extent {s['z_extent_um']:.4f} µm"
+                  + ("" if s["converged"] else f", not converged ({s.get('stopped')})") + f", {s['wall_time_s']:.2f} s")
         print(f"wrote {out}/sweep.csv and sweep.png")
     return 0
 

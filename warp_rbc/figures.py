@@ -64,7 +64,10 @@ def traction_figure(vertices_um, faces, vertex_traction_Pa, path, title: str = "
     return save(fig, path)
 
 
-def sweep_figure(curves: dict, param: str, path, title: str = "", ylabel: str = "major axis (µm)") -> Path:
+MAJOR_AXIS_LABEL = "major axis: largest extent in the x–y plane (µm)"
+
+
+def sweep_figure(curves: dict, param: str, path, title: str = "", ylabel: str = MAJOR_AXIS_LABEL) -> Path:
     """The paper's Fig. 7 style: the measured axis against the swept value, one curve per mode."""
     fig, ax = plt.subplots(figsize=(6.0, 4.2))
     markers = {"analytic": "s--", "static": "^--", "iterative": "o-", "dynamic": "d-"}
@@ -84,7 +87,7 @@ def history_figure(path, hist: dict) -> Path:
     """history.png: the major axis (µm) and the force residual against the step."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
     ax1.plot(hist["step"], hist["major_axis_um"], "o-", ms=3)
-    ax1.set_ylabel("major axis (µm)")
+    ax1.set_ylabel("major axis (x–y, µm)")
     ax2.semilogy(hist["step"], np.maximum(hist["residual"], 1e-300), "o-", ms=3)
     ax2.set_ylabel("residual")
     ax2.set_xlabel("step")
