@@ -119,6 +119,17 @@ CASES = [
     ("sweep-executor", "sweep", None, ["--param", "trap.power_mW", "--values", "1", "--executor", "mpi"],
      "--executor:mpi"),
     ("bench-set", "bench", None, sets("cell.mesh_level=9"), "cell.mesh_level"),
+    # keys that had no upper bound (accepted silently before: 1e300 ran to a meaningless end)
+    ("separation-1e300", "run", None, sets("trap.separation_um=1e300"), "trap.separation_um: 1e+300 is out of range"),
+    ("center-1e300", "run", None, sets("trap.center_um=[1e300, 0, 0]"),
+     "trap.center_um: [1e+300, 0, 0] is out of range; allowed: each coordinate within ±1000 µm"),
+    ("duration-1e300", "run", None, sets("solver.duration_s=1e300"), "solver.duration_s: 1e+300 is out of range"),
+    ("slow-motion-1e300", "run", None, sets("output.slow_motion=1e300"), "output.slow_motion"),
+    ("force-tolerance-1e300", "run", None, sets("solver.force_tolerance=1e300"),
+     "solver.force_tolerance: 1e+300 is out of range; allowed: 0 < tolerance <= 0.1"),
+    ("membrane-viscosity-1e300", "run", None, sets("membrane.viscosity_pN_s_per_um=1e300"),
+     "membrane.viscosity_pN_s_per_um"),
+    ("medium-viscosity-1e300", "run", None, sets("medium.viscosity_mPa_s=1e300"), "medium.viscosity_mPa_s"),
     # fit data beyond the physical and resource limits (docs/scenes.md, "Limits and why")
     ("fit-data-1e300", "fit", None, ["--data", "{dir}/huge.csv"],
      "huge.csv:row 1 (line 2), column major_axis_um: 1e+300 µm is out of range"),

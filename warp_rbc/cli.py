@@ -181,7 +181,7 @@ def cmd_run(args) -> int:
     result = sim.run(out_dir=out, quiet=args.quiet)
     if not args.quiet:
         s = result.summary
-        longer = " (longer than the major axis)" if s["z_extent_um"] > s["major_axis_um"] else ""
+        longer = " (longer than the major axis)" if s["z_extent_um"] > s["major_axis_um"] * (1 + 1e-4) else ""
         print(f"{scene.title}: major axis {s['major_axis_um']:.4f} µm (largest extent in the x–y plane; "
               f"{s['deformation_percent']:+.2f} %), z extent {s['z_extent_um']:.4f} µm{longer}, "
               f"converged={s['converged']} after {s['steps']} steps"

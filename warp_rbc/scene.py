@@ -65,6 +65,16 @@ SEED = _between(0, MAX_SEED, integer=True)
 INDEX = _between(1.0, 3.0)
 NA_RANGE = dict(check=lambda v: 0 < v < 3.0, allowed="0 < NA < 3 (and below the medium's index)")
 WAVELENGTH = _between(100.0, 20000.0)
+# Physical ranges of keys that had none (docs/scenes.md, "Limits and why"): a sample chamber is
+# about 2 mm across (foci, centres, point loads within ±1 mm; two fibres of a stretcher ≈ 0.2 mm
+# apart); an hour of physical time is 10⁴ retardation times of a red cell (η_m/μ ≈ 0.1 s);
+# glycerol is 1.4 × 10³ mPa·s; a membrane viscosity of 10³ pN·s/µm is 10³ times a red cell's
+MAX_POSITION_UM = 1000.0
+POSITION = dict(check=lambda v: max(abs(c) for c in v) <= MAX_POSITION_UM,
+                allowed=f"each coordinate within ±{MAX_POSITION_UM:g} µm")
+SEPARATION = _between(0.0, MAX_POSITION_UM)
+FLUID_VISCOSITY = _between(0.0, 1e5)
+TOLERANCE = dict(check=lambda v: 0 < v <= 0.1, allowed="0 < tolerance <= 0.1")
 
 # Unit of a key from the end of its name (house style: units in every physical name).
 UNIT_SUFFIXES = (
@@ -100,13 +110,14 @@ class CellSpec:
     mesh_file: str | None = _spec(None, "closed, outward-wound .obj/.stl/.ply surface in µm, relative to the "
                                   'scene file (shape = "mesh")', unit="—", allowed="a path to .obj, .stl or .ply")
     refractive_index: float = _spec(1.378, "refractive index of the cell's interior", **INDEX)
-    viscosity_mPa_s: float = _spec(6.0, "cytosol viscosity (local drag; time-resolved runs)", **NONNEG)
+    viscosity_mPa_s: float = _spec(6.0, "cytosol viscosity (local drag; time-resolved runs)", **FLUID_VISCOSITY)
 
 
 @dataclass(frozen=True)
 class MediumSpec:
     refractive_index: float = _spec(1.335, "refractive index of the surrounding medium", **INDEX)
-    viscosity_mPa_s: float = _spec(1.0, "medium viscosity: local drag, Stokes drag of a floating cell", **NONNEG)
+    viscosity_mPa_s: float = _spec(1.0, "medium viscosity: local drag, Stokes drag of a floating cell",
+                                   **FLUID_VISCOSITY)
 
 
 @dataclass(frozen=True)
@@ -120,7 +131,7 @@ class MembraneSpec:
     bending_modulus_pN_um: float = _spec(0.2, "bending modulus κ (0: no bending; the result then depends on "
                                          "the mesh)", **NONNEG)
     viscosity_pN_s_per_um: float = _spec(0.0, "surface viscosity η_m (Kelvin–Voigt; > 0: physical time, "
-                                         "retardation time η_m/μ)", **NONNEG)
+                                         "retardation time η_m/μ)", **_between(0.0, 1e3))
     spring_law: str = _spec("linear", 'force law of the edge springs (model = "springs")', choices=("linear", "wlc"))
     area_modulus_uN_per_m: float = _spec(0.0, 'extra local area stiffness of each triangle (model = "springs")',
                                          **NONNEG)
@@ -146,14 +157,16 @@ MAPPINGS = ("sine", "tangent")
 NONZERO = dict(check=lambda v: math.hypot(*v) > 0, allowed="a non-zero vector")
 
 
+
 @dataclass(frozen=True)
 class TimelinePoint:
     """One point of a beam schedule; unset quantities hold their previous value."""
 
     t_s: float = _spec(0.0, "time of the point (strictly after the previous point)", **NONNEG)
-    separation_um: float | None = _spec(None, "separation of the foci reached at t_s (unset: held)", **NONNEG)
+    separation_um: float | None = _spec(None, "separation of the foci reached at t_s (unset: held)", **SEPARATION)
     power_mW: float | None = _spec(None, "power of each beam reached at t_s (0: light off; unset: held)", **POWER)
-    center_um: Vec3 | None = _spec(None, "midpoint of the foci reached at t_s (moves the trap; unset: held)")
+    center_um: Vec3 | None = _spec(None, "midpoint of the foci reached at t_s (moves the trap; unset: held)",
+                                   **POSITION)
     interpolation: str = _spec("step", "how the values are reached from the previous point: at t_s, or a "
                                "linear ramp", choices=("step", "linear"))
 
@@ -173,8 +186,8 @@ class LoadTimelinePoint:
 class TrapSpec:
     """The paper's dual trap: two beams along +z with foci at center ± (separation/2, 0, 0)."""
 
-    separation_um: float = _spec(5.07, "distance D between the two foci, along x", **NONNEG)
-    center_um: Vec3 = _spec((0.0, 0.0, 0.0), "midpoint of the foci at t = 0")
+    separation_um: float = _spec(5.07, "distance D between the two foci, along x", **SEPARATION)
+    center_um: Vec3 = _spec((0.0, 0.0, 0.0), "midpoint of the foci at t = 0", **POSITION)
     power_mW: float = _spec(89.0, "power of each beam at its focus", **POWER)
     NA: float = _spec(1.25, "numerical aperture of each beam's objective (below the medium's index)",
                       unit="—", **NA_RANGE)
@@ -198,7 +211,7 @@ class TrapSpec:
 class BeamSpec:
     """One focused Gaussian beam (docs/physics.md §3)."""
 
-    focus_um: Vec3 = _spec((0.0, 0.0, 0.0), "position of the focus")
+    focus_um: Vec3 = _spec((0.0, 0.0, 0.0), "position of the focus", **POSITION)
     direction: Vec3 = _spec((0.0, 0.0, 1.0), "propagation direction (normalized)", **NONZERO)
     power_mW: float = _spec(89.0, "power at the focus", **POWER)
     NA: float = _spec(1.25, "numerical aperture of the objective (below the medium's index)", unit="—", **NA_RANGE)
@@ -234,8 +247,8 @@ class SolverSpec:
     retrace_displacement_fraction: float = _spec(0.0, "dynamic mode: also retrace when a vertex moved this "
                                                  "fraction of a mean edge (0: off)", **NONNEG)
     force_tolerance: float = _spec(1e-5, "settled when the residual force is below this fraction of the load",
-                                   **POS)
-    shape_tolerance: float = _spec(1e-5, "settled when the extents change by less than this fraction", **POS)
+                                   **TOLERANCE)
+    shape_tolerance: float = _spec(1e-5, "settled when the extents change by less than this fraction", **TOLERANCE)
     relaxation: float | str = _spec(1.0, "iterative mode: under-relaxation of the retrace loop, or Aitken's",
                                     check=lambda v: 0 < v <= 1, allowed='0 < r <= 1 or "aitken"', tokens=("aitken",))
     max_steps: int = _spec(200000, "most time steps of a run", **AT_LEAST_1)
@@ -246,7 +259,7 @@ class SolverSpec:
                               **POS)
     net_force_tolerance: float = _spec(1e-5, "floating cell: settled when |net optical force| < this × n·ΣP/c",
                                        **POS)
-    duration_s: float = _spec(0.0, "physical time: stop at this time (0: when settled)", **NONNEG)
+    duration_s: float = _spec(0.0, "physical time: stop at this time (0: when settled)", **_between(0.0, 3600.0))
 
 
 @dataclass(frozen=True)
@@ -260,7 +273,8 @@ class LoadSpec:
     axis: Vec3 | None = _spec(None, "axis of θ (cos2, legendre; unset: z) or of the pull (beads; unset: x)",
                               unit="—", **NONZERO)
     degree: int = _spec(2, "degree n of the Legendre load", **_between(0, 64, integer=True))
-    position_um: Vec3 = _spec((0.0, 0.0, 0.0), "point load: centre of the vertices that share the force")
+    position_um: Vec3 = _spec((0.0, 0.0, 0.0), "point load: centre of the vertices that share the force",
+                              **POSITION)
     force_pN: Vec3 | float = _spec((0.0, 0.0, 0.0), "point load: total force, shared equally; body: total force, "
                                    "spread by the vertices' lumped mass; beads: one number, the pull on each bead")
     contact_diameter_um: float = _spec(2.0, "beads: diameter of each bead's contact patch on the rest shape "
@@ -281,7 +295,7 @@ class OutputSpec:
     frame_every: int = _spec(50, "steps between history rows and USD frames", **AT_LEAST_1)
     checkpoint_every: int = _spec(20, "history rows between checkpoints written to disk", **AT_LEAST_1)
     plots: bool = _spec(True, "write the figures")
-    slow_motion: float = _spec(1.0, "USD playback: viewer seconds per simulated second", **POS)
+    slow_motion: float = _spec(1.0, "USD playback: viewer seconds per simulated second", **_between(1e-3, 1e4))
 
 
 TABLES: dict[str, type] = {
