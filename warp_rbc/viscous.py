@@ -48,6 +48,10 @@ from .volume import VolumeConstraint
 #: the factor (1 − dt/2τ)/(1 + dt/2τ) per step, e^(−dt/τ) to (dt/τ)³/12 — the apparent τ is
 #: (dt/τ)²/12 = 0.08 % long at dt = τ/10
 STEPS_PER_RETARDATION = 10
+#: the same for a floating cell (``constraints.mode = "trap"``): its translation in the trap
+#: relaxes in γ/k_trap ≈ 2–10 ms (dual trap, 1 mPa·s), faster than τ/10, and each retrace is a
+#: Newton step on the position that needs the shape to change little in between
+STEPS_PER_RETARDATION_FLOATING = 50
 #: implicit share of the mirrored elastic forces (the Crank–Nicolson weight)
 THETA = 0.5
 #: terms with a local strain measure that the viscous law mirrors (the global area and volume
@@ -382,8 +386,9 @@ class ViscousSolver(Solver):
         self._refactor = False
         self._factor(None, model.rest_vertices_um, self.K0)
         limit = self._power_limit(model)
+        steps = STEPS_PER_RETARDATION_FLOATING if model.constraints.mode == "trap" else STEPS_PER_RETARDATION
         dt = choose_dt(dt_s, limit, f"implicit-viscosity {integrator} step", source,
-                       cap_s=self.tau_s / STEPS_PER_RETARDATION if self.tau_s > 0 else None, check_limit=check_limit)
+                       cap_s=self.tau_s / steps if self.tau_s > 0 else None, check_limit=check_limit)
         super().__init__(model, dt, limit)
         self._factor(dt, model.rest_vertices_um, self.K0)
 
