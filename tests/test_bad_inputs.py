@@ -141,8 +141,10 @@ CASES = [
     ("fit-65-separations", "fit", None, ["--data", "{dir}/seps.csv"],
      "seps.csv:column separation_um: 65 distinct separations, more than the limit of 64"),
     # output folders and runs to export
-    ("out-unmakeable", "run", None, ["--out", "/proc/warp_rbc_out"], "--out:/proc/warp_rbc_out: cannot be made a folder"),
-    ("forces-out-unmakeable", "forces", None, ["--out", "/proc/warp_rbc_out"], "--out:/proc/warp_rbc_out: cannot be made"),
+    ("out-unmakeable", "run", None, ["--out", "/proc/warp_rbc_out"],
+     "--out:/proc/warp_rbc_out: cannot be made a folder"),
+    ("forces-out-unmakeable", "forces", None, ["--out", "/proc/warp_rbc_out"],
+     "--out:/proc/warp_rbc_out: cannot be made"),
     ("export-scene-file", "export", None, ["--format", "vtk"], "good.toml: not a run folder or a USD stage"),
     ("export-no-stage", "export", "{dir}/folder.obj", ["--format", "ply"], "folder.obj:cell.usdc: no USD stage"),
     ("export-bad-stage", "export", "{dir}/junk.usdc", ["--format", "obj"], "junk.usdc: not a readable USD stage"),

@@ -110,63 +110,61 @@ def cmd_forces(args) -> int:
     import time
 
     from .geometry import surface_of_cell
-    from .io import atomic_write_json, atomic_write_npz, write_resolved_scene
+    from .io import OutputFolder, atomic_write_json, atomic_write_npz, write_resolved_scene
     from .optics import OpticalTracer
-
-    from .io import OutputFolder
     from .recorder import TRACTION_SMOOTHING_RADIUS_UM, smoothed_traction_Pa
 
     surface = surface_of_cell(scene.cell, path.parent, str(path))
-    folder = OutputFolder(out, "forces").__enter__()  # released when the process ends
-    start = time.perf_counter()
-    optics_args = (surface.vertices_um, surface.faces, scene.beams, scene.medium.refractive_index,
-                   scene.cell.refractive_index, scene.optics)
-    if scene.optics.model == "wave":  # the Lorenz–Mie stress of the sphere, lumped onto the mesh like a trace
-        from .wave import WaveOptics
+    with OutputFolder(out, "forces"):
+        start = time.perf_counter()
+        optics_args = (surface.vertices_um, surface.faces, scene.beams, scene.medium.refractive_index,
+                       scene.cell.refractive_index, scene.optics)
+        if scene.optics.model == "wave":  # the Lorenz–Mie stress of the sphere, lumped onto the mesh like a trace
+            from .wave import WaveOptics
 
-        tracer = WaveOptics(*optics_args, source=str(path))
-    else:
-        tracer = OpticalTracer(*optics_args, device=args.device)
-    result = tracer.trace()
-    wall = time.perf_counter() - start
-    smoothed = smoothed_traction_Pa(surface.vertices_um, surface.faces, result.vertex_traction_Pa)
-    atomic_write_npz(out / "forces.npz", vertices_um=surface.vertices_um, faces=surface.faces,
-                     vertex_force_pN=result.vertex_force_pN, face_traction_Pa=result.face_traction_Pa)
-    summary = {
-        "net_optical_force_pN": result.net_force_pN,
-        "net_optical_torque_pN_um": result.net_torque_pN_um,
-        "untraced_power_fraction": result.untraced_power_fraction,
-        "rays_traced": result.rays_traced,
-        "interface_events": result.interface_events,
-        "peak_traction_Pa": float(smoothed.max()),
-        "traction_smoothing_radius_um": TRACTION_SMOOTHING_RADIUS_UM,
-        "peak_face_traction_Pa": float(result.face_traction_Pa.max()) if len(result.face_traction_Pa) else 0.0,
-        "peak_vertex_traction_Pa": float(result.vertex_traction_Pa.max()),
-        "mesh_vertices": surface.n_vertices,
-        "mesh_faces": surface.n_faces,
-        "wall_time_s": wall,
-        "trace_time_s": result.wall_time_s,
-        "warp_rbc_version": __version__,
-        "scene": scene.to_dict(),
-    }
-    write_resolved_scene(out, scene)
-    atomic_write_json(out / "summary.json", summary)
-    if scene.output.plots:
-        from .figures import traction_figure
+            tracer = WaveOptics(*optics_args, source=str(path))
+        else:
+            tracer = OpticalTracer(*optics_args, device=args.device)
+        result = tracer.trace()
+        wall = time.perf_counter() - start
+        smoothed = smoothed_traction_Pa(surface.vertices_um, surface.faces, result.vertex_traction_Pa)
+        atomic_write_npz(out / "forces.npz", vertices_um=surface.vertices_um, faces=surface.faces,
+                         vertex_force_pN=result.vertex_force_pN, face_traction_Pa=result.face_traction_Pa)
+        summary = {
+            "net_optical_force_pN": result.net_force_pN,
+            "net_optical_torque_pN_um": result.net_torque_pN_um,
+            "untraced_power_fraction": result.untraced_power_fraction,
+            "rays_traced": result.rays_traced,
+            "interface_events": result.interface_events,
+            "peak_traction_Pa": float(smoothed.max()),
+            "traction_smoothing_radius_um": TRACTION_SMOOTHING_RADIUS_UM,
+            "peak_face_traction_Pa": float(result.face_traction_Pa.max()) if len(result.face_traction_Pa) else 0.0,
+            "peak_vertex_traction_Pa": float(result.vertex_traction_Pa.max()),
+            "mesh_vertices": surface.n_vertices,
+            "mesh_faces": surface.n_faces,
+            "wall_time_s": wall,
+            "trace_time_s": result.wall_time_s,
+            "warp_rbc_version": __version__,
+            "scene": scene.to_dict(),
+        }
+        write_resolved_scene(out, scene)
+        atomic_write_json(out / "summary.json", summary)
+        if scene.output.plots:
+            from .figures import traction_figure
 
-        r = TRACTION_SMOOTHING_RADIUS_UM
-        traction_figure(surface.vertices_um, surface.faces, smoothed, out / "traction.png", title=scene.title,
-                        beams=scene.beams, label=f"traction over a {r:g} µm radius (Pa)",
-                        note=f"peak traction {summary['peak_traction_Pa']:.3g} Pa (mean over a {r:g} µm radius disc; "
-                             f"one vertex: {summary['peak_vertex_traction_Pa']:.3g} Pa)")
-    folder.release()
+            r = TRACTION_SMOOTHING_RADIUS_UM
+            traction_figure(surface.vertices_um, surface.faces, smoothed, out / "traction.png", title=scene.title,
+                            beams=scene.beams, label=f"traction over a {r:g} µm radius (Pa)",
+                            note=f"peak traction {summary['peak_traction_Pa']:.3g} Pa (mean over a {r:g} µm radius "
+                                 f"disc; one vertex: {summary['peak_vertex_traction_Pa']:.3g} Pa)")
     if not args.quiet:
         f = result.net_force_pN
         how = ("Lorenz–Mie stress" if scene.optics.model == "wave" else
                f"{result.rays_traced} rays, {result.interface_events} events")
         print(f"{scene.title}: {how}, "
               f"net force ({f[0]:.4g}, {f[1]:.4g}, {f[2]:.4g}) pN, peak traction {summary['peak_traction_Pa']:.4g} Pa "
-              f"(over a {TRACTION_SMOOTHING_RADIUS_UM:g} µm radius; one vertex: {summary['peak_vertex_traction_Pa']:.4g} Pa), "
+              f"(over a {TRACTION_SMOOTHING_RADIUS_UM:g} µm radius; one vertex: "
+              f"{summary['peak_vertex_traction_Pa']:.4g} Pa), "
               f"untraced {result.untraced_power_fraction:.2e}; wrote {out}/")
     return 0
 
@@ -228,7 +226,8 @@ def cmd_sweep(args) -> int:
     if not args.quiet:
         for task, s in zip(tasks, summaries):
             print(f"{s['mode']:>9} {args.param} = {task.overrides[args.param]!s:>6}: major axis (x–y plane) "
-                  f"{s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), z extent {s['z_extent_um']:.4f} µm"
+                  f"{s['major_axis_um']:.4f} µm ({s['deformation_percent']:+.2f} %), "
+                  f"z extent {s['z_extent_um']:.4f} µm"
                   + ("" if s["converged"] else f", not converged ({s.get('stopped')})") + f", {s['wall_time_s']:.2f} s")
         print(f"wrote {out}/sweep.csv and sweep.png")
     return 0
