@@ -39,6 +39,10 @@ def pull_axis(scene: Scene) -> tuple[float, float, float]:
     return (1.0, 0.0, 0.0)
 
 
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _scene_maker(scene_or_path, overrides: dict[str, Any] | None):
     """A function value → Scene for ``param`` = value, on top of the base scene and ``overrides``."""
     if isinstance(scene_or_path, Scene):
@@ -84,18 +88,20 @@ def run_continuation(scene_path_or_scene, param: str, values, out_dir=None, *, o
     figures. A point that does not settle is reached in steps from the last settled value, the
     step halved on each failure (at most ``max_halvings`` times; the settled intermediate values
     count as ``substeps``); if it still does not, its row says why (``stopped``) and the ramp
-    ends there.
+    ends there. Only real-valued (float) points are sub-stepped: an integer or a string (a mesh
+    level, a membrane law) is run as it is, and a point whose mesh differs from the last one
+    starts from its own rest shape.
 
     ``on_point(row)`` is called after each point (a progress line)."""
     make = _scene_maker(scene_path_or_scene, {**QUIET_OUTPUT, **(overrides or {})})
-    values = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v for v in values]
+    values = list(values)
     rows: list[dict] = []
     shapes: list[np.ndarray] = []
     faces = None
     x_prev, v_prev = None, None
 
     for value in values:
-        numeric = isinstance(value, float) and isinstance(v_prev, float)
+        numeric = _is_number(value) and _is_number(v_prev) and not isinstance(value, int)
         step = value - v_prev if numeric else None
         target, substeps, halvings, row = value, 0, 0, None
         while True:
