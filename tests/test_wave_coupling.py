@@ -35,7 +35,7 @@ def test_wave_stress_drives_the_rest_shape_couplings(mode, d_um):
     sim, wave = _summary(mode, "wave", d_um)
     _, ray = _summary(mode, "ray", d_um)
     assert wave["converged"] and ray["converged"]
-    assert any(t.get("model") == "wave" for t in wave["term_details"] if t["name"] == "optical")
+    assert sim.optics.describe()["model"] == "wave"
     assert wave["untraced_power_fraction"] == 0.0 and wave["retraces"] == 1
     assert wave["deformation_percent"] == pytest.approx(ray["deformation_percent"], rel=0.05)
     assert wave["z_extent_um"] == pytest.approx(ray["z_extent_um"], rel=0.01)
@@ -46,3 +46,29 @@ def test_the_retracing_couplings_refuse_the_wave_stress():
         with pytest.raises(wr.SceneError) as err:
             wr.load_scene(SCENE, overrides={"solver.mode": mode, "optics.model": "wave"}, check_run=True)
         assert err.value.key == "optics.model"
+
+
+def test_forces_compare_wave_prints_and_records_ray_against_wave(tmp_path, capsys):
+    import json
+
+    from warp_rbc.cli import main
+
+    out = tmp_path / "cmp"
+    code = main(["forces", SCENE, "--compare-wave", "--out", str(out), "--set", "cell.mesh_level=3",
+                 "--set", "trap.rays_per_beam=20000", "--set", "trap.separation_um=5.07"])
+    assert code == 0
+    cmp = json.loads((out / "summary.json").read_text())["wave_comparison"]
+    ray, wave = cmp["ray"], cmp["wave"]
+    # the integrated normal stress of the two models within 2 % (tests/test_wave.py, this scene)
+    assert ray["integrated_normal_stress_pN"] == pytest.approx(wave["integrated_normal_stress_pN"], rel=0.02)
+    assert wave["untraced_power_fraction"] == 0.0
+    assert (out / "compare_wave.png").stat().st_size > 0
+    assert "wave" in capsys.readouterr().out
+
+
+def test_compare_wave_refuses_a_cell_that_is_not_a_sphere(tmp_path):
+    from warp_rbc.cli import main
+
+    out = tmp_path / "never"
+    assert main(["forces", SCENE, "--compare-wave", "--out", str(out), "--set", 'cell.shape="biconcave"']) == 2
+    assert not out.exists()

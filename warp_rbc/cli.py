@@ -106,6 +106,9 @@ def cmd_forces(args) -> int:
     path, _, scene = _scene_of(args)
     if not scene.beams:
         raise SceneError(str(path), "beams", "the scene has no beams", "a [trap] table or [[beams]] tables")
+    if args.compare_wave and scene.cell.shape != "sphere":
+        raise SceneError(str(path), "--compare-wave", f"the Lorenz–Mie stress is that of a sphere (cell.shape = "
+                         f"{scene.cell.shape!r})", 'cell.shape = "sphere"')
     out = check_out_dir(_out_dir(args, path))
     import time
 
@@ -147,6 +150,14 @@ def cmd_forces(args) -> int:
             "warp_rbc_version": __version__,
             "scene": scene.to_dict(),
         }
+        comparison = None
+        if args.compare_wave:  # ray against the Lorenz–Mie stress of the same beams on the rest sphere
+            from .wave_compare import compare_ray_wave, comparison_summary, write_comparison_figure
+
+            comparison = compare_ray_wave(scene, device=args.device, surface=surface)
+            summary["wave_comparison"] = comparison_summary(comparison)
+            if scene.output.plots:
+                write_comparison_figure(comparison, out / "compare_wave.png", title=scene.title)
         write_resolved_scene(out, scene)
         atomic_write_json(out / "summary.json", summary)
         if scene.output.plots:
@@ -166,6 +177,10 @@ def cmd_forces(args) -> int:
               f"(over a {TRACTION_SMOOTHING_RADIUS_UM:g} µm radius; one vertex: "
               f"{summary['peak_vertex_traction_Pa']:.4g} Pa), "
               f"untraced {result.untraced_power_fraction:.2e}; wrote {out}/")
+        if comparison is not None:
+            from .wave_compare import comparison_table
+
+            print("\n".join(comparison_table(comparison)))
     return 0
 
 
@@ -340,7 +355,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--quiet", action="store_true", help="no progress output")
 
     common(sub.add_parser("run", help="simulate the cell to equilibrium or through time"))
-    common(sub.add_parser("forces", help="optical forces only, on the shape as given"))
+    forces = sub.add_parser("forces", help="optical forces only, on the shape as given")
+    common(forces)
+    forces.add_argument("--compare-wave", action="store_true",
+                        help="also the Lorenz-Mie stress of the rest sphere, ray against wave (compare_wave.png)")
     sweep = sub.add_parser("sweep", help="one run per value of a scene key; sweep.csv and a Fig. 7-style plot")
     common(sweep)
     sweep.add_argument("--param", default="trap.separation_um", help="the scene key to sweep (dotted)")
