@@ -26,11 +26,13 @@ from warp_rbc.scene import load_scene
 from warp_rbc.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
-#: functions whose cumulative time the profile reports (the candidates of the run's cost)
-PROFILED = {"solve": "implicit solve (CG + back-substitutions)", "_factor": "factorisations",
-            "trace": "ray traces", "row": "history rows (smooth-fit measures)", "apply": "force terms",
-            "check_health": "health checks", "_power_limit": "stability limit (set-up)",
-            "finish": "recovery analysis and figure"}
+#: (file, function) whose cumulative time the profile reports: the candidates of the run's cost
+PROFILED = {("viscous.py", "solve"): "implicit solve (CG + back-substitutions)",
+            ("viscous.py", "_factor"): "factorisations", ("viscous.py", "jacobian"): "strain Jacobians J(x)",
+            ("optics.py", "trace"): "ray traces", ("recorder.py", "row"): "history rows (smooth-fit measures)",
+            ("base.py", "assemble"): "force terms", ("base.py", "check_health"): "health checks",
+            ("viscous.py", "_power_limit"): "stability limit (set-up)",
+            ("base.py", "finish"): "recovery analysis and figure"}
 
 
 def run_once(scene, profile: bool = False):
@@ -52,8 +54,9 @@ def where_the_time_went(prof) -> list[tuple[str, float]]:
     stats = pstats.Stats(prof, stream=io.StringIO())
     out = {}
     for (file, _, name), (_, _, _, cum, _) in stats.stats.items():
-        if name in PROFILED and "warp_rbc" in file:
-            out[PROFILED[name]] = max(out.get(PROFILED[name], 0.0), cum)
+        key = (Path(file).name, name)
+        if key in PROFILED and "warp_rbc" in file:
+            out[PROFILED[key]] = max(out.get(PROFILED[key], 0.0), cum)
     return sorted(out.items(), key=lambda kv: -kv[1])
 
 
