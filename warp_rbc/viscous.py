@@ -344,6 +344,9 @@ class ViscousSolver(Solver):
     removal again after the solve; the trap spring is the Control's."""
 
     physical_time = True
+    #: the step measures its own stability limit (on its implicit operator): a re-estimate of the
+    #: explicit M⁻¹K limit does not apply to it
+    measures_own_limit = True
 
     def __init__(self, model: Model, terms, constraints, integrator: str, dt_s: float | str,
                  source: str = "<scene>", mass_scale: float = 1.0, check_limit: bool = True):
