@@ -51,8 +51,12 @@ def test_a_bad_key_is_refused_before_warp_loads(scenes, command):
     extra = ["--data", scenes["data"]] if command == "fit" else []
     result, err = probe([command, scenes["bad_key"], "--out", out, *extra], scenes["dir"])
     assert result == {"status": 2, "heavy": []}, err
-    assert err.strip() == (f"warp-rbc: error: {scenes['bad_key']}:cell.radius: unknown key; allowed: mesh_file, "
-                           "mesh_level, radius_um, refractive_index, shape, viscosity_mPa_s")
+    from dataclasses import fields
+
+    from warp_rbc.scene import CellSpec
+
+    allowed = ", ".join(sorted(f.name for f in fields(CellSpec)))  # the keys of [cell], from the schema
+    assert err.strip() == f"warp-rbc: error: {scenes['bad_key']}:cell.radius: unknown key; allowed: {allowed}"
     assert not out.exists()
 
 
