@@ -46,8 +46,8 @@ LAWS = {
                                         "membrane.global_area_modulus_uN_per_m": 60 * mu},
 }
 #: the fitted shear moduli (µN/m, level 3; docs/natural_cell.md)
-FITTED_MU = {"skalak": 4.58, "skalak, volume free": None, "hookean (St Venant–Kirchhoff)": None,
-             "springs (WLC + area)": None}
+FITTED_MU = {"skalak": 4.58, "skalak, volume free": 4.83, "hookean (St Venant–Kirchhoff)": 3.50,
+             "springs (WLC + area)": 5.08}
 
 
 def figure(curves: dict, path) -> None:
@@ -103,15 +103,16 @@ def compare(level: int, out_png) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--level", type=int, default=4)
+    ap.add_argument("--level", type=int, default=None, help="mesh level (default 4; 3 with --compare)")
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--out", default=None)
     ap.add_argument("--compare", action="store_true", help="the membrane laws at the published forces")
     args = ap.parse_args(argv)
     if args.compare:
-        compare(args.level if args.level != 4 else 3, ROOT / "docs" / "mills_stretch.png")
+        compare(args.level or 3, ROOT / "docs" / "mills_stretch.png")
         return
-    overrides = {**dict(item.split("=", 1) for item in args.set), "cell.mesh_level": args.level}
+    args.level = args.level or 4
+    overrides = {**dict(item.split("=", 1) for item in args.set), "cell.mesh_level": args.level or 4}
     run_continuation(SCENE, "loads.0.force_pN", [0.0, 50.0], None,
                      overrides={**overrides, "cell.mesh_level": 2, "solver.max_steps": 40})
     t0 = time.perf_counter()

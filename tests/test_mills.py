@@ -22,13 +22,13 @@ from bench_mills import FITTED_MU, LAWS  # noqa: E402  (the laws and their fitte
 
 #: measured at level 3 (docs/natural_cell.md): RMS (µm) of model − published mean over the 13 forces
 STATED_RMS = {
-    "skalak": (0.240, 0.891),
-    "skalak, volume free": (None, None),
-    "hookean (St Venant–Kirchhoff)": (None, None),
-    "springs (WLC + area)": (None, None),
+    "skalak": (0.2396, 0.8908),
+    "skalak, volume free": (0.2516, 0.6801),
+    "hookean (St Venant–Kirchhoff)": (0.4237, 0.8508),
+    "springs (WLC + area)": (0.1624, 0.5984),
 }
-#: the shipped scene (Skalak) at 193 pN, level 3: axial, transverse diameter (µm)
-STATED_193 = (16.764, 4.760)
+#: the shipped scene (WLC springs + area springs) at 193 pN, level 3: axial, transverse diameter (µm)
+STATED_193 = (16.264, 4.678)
 
 
 def _rms(rows, key, data_key):
@@ -59,8 +59,8 @@ def test_rms_against_the_published_diameters(law):
     rms_axial = _rms(rows, "axial_diameter_um", "axial_mean_um")
     rms_transverse = _rms(rows, "transverse_diameter_um", "transverse_mean_um")
     axial, transverse = STATED_RMS[law]
-    assert rms_axial == pytest.approx(axial, abs=0.01)
-    assert rms_transverse == pytest.approx(transverse, abs=0.01)
+    assert rms_axial == pytest.approx(axial, abs=0.005)
+    assert rms_transverse == pytest.approx(transverse, abs=0.005)
 
 
 @pytest.mark.slow

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "scenes" / "optical_stretcher.toml"
 N_MEDIUM = 1.335
 # the scene's fibres (its comments): 785 nm, MFD 5.0 µm, 75 µm from the cell centre on either side,
-# 500 mW each, the bundle covering 4.0 µm
+# 200 mW each, the bundle covering 4.0 µm
 WAVELENGTH_NM, MFD_UM, DISTANCE_UM = 785.0, 5.0, 75.0
 
 
@@ -71,7 +71,7 @@ def test_the_scene_is_built_from_its_fibres():
     scene = load_scene(SCENE, check_run=True)
     assert len(scene.beams) == 2
     for b, (z, d) in zip(scene.beams, ((-DISTANCE_UM, 1.0), (DISTANCE_UM, -1.0))):
-        ref = fibre_beam((0.0, 0.0, z), (0.0, 0.0, d), DISTANCE_UM, MFD_UM, WAVELENGTH_NM, 500.0, N_MEDIUM,
+        ref = fibre_beam((0.0, 0.0, z), (0.0, 0.0, d), DISTANCE_UM, MFD_UM, WAVELENGTH_NM, 200.0, N_MEDIUM,
                          rays=b.rays, polarization=b.polarization, cover_radius_um=4.0)
         assert b.focus_um == pytest.approx(ref.focus_um, abs=5e-3)
         assert b.NA == pytest.approx(ref.NA, rel=1e-4) and b.fill_factor == pytest.approx(ref.fill_factor, rel=1e-5)
@@ -102,11 +102,11 @@ def test_traction_on_the_swollen_cell_against_guck_cos_n():
     mids = np.cos(np.radians(0.5 * (edges[:-1] + edges[1:])))
     band = np.array([normal[(theta >= lo) & (theta < hi)].sum() / area[(theta >= lo) & (theta < hi)].sum()
                      for lo, hi in zip(edges[:-1], edges[1:])])  # Pa (pN/µm²), area-weighted per band
-    # the two beams balance: no net force (momentum flux of each: n·P/c = 1.27 nN)
+    # the two beams balance: no net force (momentum flux of each: n·P/c = 0.51 nN)
     flux = scene.medium.refractive_index * scene.beams[0].power_mW * 1e-3 / 2.998e8 * 1e12
     assert np.linalg.norm(res.vertex_force_pN.sum(0)) < 1e-5 * flux
     # outward everywhere, strongest on the axis, an order smaller at the equator
     assert (band > 0).all() and band[0] > 10 * band[-1]
     (s0, n), _ = curve_fit(lambda c, s0, n: s0 * c**n, mids, band, p0=(band[0], 2.0))
-    # stated in docs/natural_cell.md (level 4, 2 × 20 000 rays): σ0 = 3.35 Pa, n = 1.13
-    assert s0 == pytest.approx(3.355, rel=0.01) and n == pytest.approx(1.134, abs=0.02)
+    # stated in docs/natural_cell.md (level 4, 2 × 20 000 rays): σ0 = 1.34 Pa, n = 1.13
+    assert s0 == pytest.approx(1.342, rel=0.01) and n == pytest.approx(1.134, abs=0.02)
