@@ -227,6 +227,7 @@ def _affine_run(law: str, stretch: float = 1.2, tau_s: float = 0.1, steps: int =
     return np.array(t), np.array(lam)
 
 
+@pytest.mark.filterwarnings("ignore:membrane.bending_modulus_pN_um = 0")
 def test_a_large_affine_stretch_recovers_with_the_green_strain_exponential():
     # hookean (St Venant–Kirchhoff) with the Green-strain-rate viscosity: λ² − 1 ∝ e^(−t/τ) at 20 %
     # stretch (theory: exact); Hochmuth's shape parameter of the same recovery is not one
