@@ -33,13 +33,15 @@ FORCES_PN = (0.0, 15.96, 30.61, 46.61, 67.62, 87.60, 108.83, 130.02, 150.98, 172
 #: the laws compared (docs/natural_cell.md): scene overrides of scenes/mills_stretch.toml for a
 #: shear modulus μ (µN/m); ν = 0.98 gives K = 99 μ for the triangle laws; the spring network has
 #: μ = 3Eh/8 and its area springs K_a = 20 μ (local) and 60 μ (global)
+NO_AREA_SPRINGS = {"membrane.area_modulus_uN_per_m": 0.0, "membrane.global_area_modulus_uN_per_m": 0.0}
 LAWS = {
     "skalak": lambda mu: {"membrane.model": "skalak", "membrane.poisson_ratio": 0.98,
-                          "membrane.Eh_uN_per_m": 2 * mu * 1.98},
+                          "membrane.Eh_uN_per_m": 2 * mu * 1.98, **NO_AREA_SPRINGS},
     "skalak, volume free": lambda mu: {"membrane.model": "skalak", "membrane.poisson_ratio": 0.98,
-                                       "membrane.Eh_uN_per_m": 2 * mu * 1.98, "volume.mode": "free"},
+                                       "membrane.Eh_uN_per_m": 2 * mu * 1.98, "volume.mode": "free",
+                                       **NO_AREA_SPRINGS},
     "hookean (St Venant–Kirchhoff)": lambda mu: {"membrane.model": "hookean", "membrane.poisson_ratio": 0.5,
-                                                  "membrane.Eh_uN_per_m": 3 * mu},
+                                                  "membrane.Eh_uN_per_m": 3 * mu, **NO_AREA_SPRINGS},
     "springs (WLC + area)": lambda mu: {"membrane.model": "springs", "membrane.spring_law": "wlc",
                                         "membrane.Eh_uN_per_m": 8 * mu / 3,
                                         "membrane.area_modulus_uN_per_m": 20 * mu,
