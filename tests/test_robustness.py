@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from warp_rbc.cli import main
-from warp_rbc.io import LOCK_NAME, TEMP_MARK
+from warp_rbc.io import CHECKPOINT_LINK, LOCK_NAME, TEMP_MARK
 
 SCENE = """title = "robustness"
 [cell]
@@ -48,13 +48,14 @@ def start(scene: Path, out: Path, **kw) -> subprocess.Popen:
 
 
 def wait_for(path: Path, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
-    """Until ``proc`` holds the folder of ``path`` (its lock names it) and ``path`` exists."""
+    """Until ``proc`` has made its first checkpoint in the folder of ``path`` (the checkpoint
+    link points at a checkpoint of its pid) and ``path`` exists."""
     deadline = time.time() + timeout_s
-    lock = path.parent / LOCK_NAME
+    link = path.parent / CHECKPOINT_LINK
 
     def holds():
         try:
-            return f"pid {proc.pid} " in lock.read_text()
+            return f"{TEMP_MARK}{proc.pid}." in os.readlink(link)
         except OSError:
             return False
 
@@ -112,7 +113,7 @@ def test_kill_and_interrupt_at_random_moments_leave_agreeing_files(tmp_path, n):
             assert left == [], left
         else:
             assert status == -signal.SIGKILL and summary["partial"] is True
-            assert all(TEMP_MARK in name or name == LOCK_NAME for name in left), left
+            assert all(TEMP_MARK in name or name in (LOCK_NAME, CHECKPOINT_LINK) for name in left), left
         outcomes.append((how, summary["steps"]))
     assert len({steps for _, steps in outcomes}) > 1  # the moments were different ones
     # the next run into the folder sweeps what a killed one left, and ends cleanly
@@ -129,12 +130,12 @@ def test_a_second_live_run_into_the_folder_is_refused(tmp_path, capsys):
     first = start(scene, out)
     try:
         wait_for(out / "summary.json", first)
-        before = sorted(p.name for p in out.iterdir())
+        before = sorted(p.name for p in out.iterdir() if TEMP_MARK not in p.name)  # the live run's checkpoints move
         assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 2
         err = capsys.readouterr().err
         assert f"--out:{out}: another run is writing this folder (run, pid {first.pid} on" in err, err
         assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
-        assert all(name in before for name in (p.name for p in out.iterdir()))  # nothing of the second run
+        assert all(name in before for name in (p.name for p in out.iterdir() if TEMP_MARK not in p.name))
         assert first.poll() is None  # the first goes on
         first.send_signal(signal.SIGINT)
         assert first.wait(timeout=60) == 130

@@ -3,11 +3,11 @@
 Every file is written to a temporary sibling (``.wrbc-tmp.<pid>.<name>.<random><suffix>``) and
 renamed into place, so a reader (or an interrupted run) only ever sees a complete old or a
 complete new file. :func:`atomic_write_many` writes several temporaries first and renames them
-together, so files that describe one moment (history.csv, cell.usdc, summary.json) agree after a
-failure at any point but the renames themselves (microseconds). A temporary left behind by a
-killed process (kill -9 while a file was being written) is removed by the next writer that takes
-the folder's lock (:class:`OutputFolder`); a full disk or a file-size limit removes the
-temporaries and leaves the previous files in place."""
+one after the other (a kill between two renames, milliseconds apart here, can leave a mix);
+files that must agree at every instant (a run's history.csv, cell.usdc, summary.json) are
+switched together by one rename with :class:`CheckpointFiles`. A temporary left behind by a
+killed process is removed by the next writer that takes the folder's lock (:class:`OutputFolder`);
+a full disk or a file-size limit removes the temporaries and leaves the previous files in place."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ import json
 import math
 import os
 import re
+import shutil
 import signal
 import socket
 import tempfile
@@ -118,19 +119,151 @@ def is_temporary(name: str) -> bool:
 
 def remove_temporaries(folder: str | Path, only_dead: bool = True) -> list[str]:
     """Remove the temporaries under ``folder`` (recursively) whose writing process is gone (all
-    of them with ``only_dead=False``); returns their names."""
+    of them with ``only_dead=False``); a killed run's last checkpoint is first made the regular
+    files of its folder (:func:`recover_checkpoint`). Returns the names removed."""
     removed = []
     folder = Path(folder)
     if not folder.is_dir():
         return removed
-    for p in folder.rglob(f"*{TEMP_MARK}*"):
-        m = re.search(re.escape(TEMP_MARK) + r"(\d+)\.", p.name)
-        if only_dead and m and _alive(int(m.group(1))):
+
+    def owner_gone(name: str) -> bool:
+        m = re.search(re.escape(TEMP_MARK) + r"(\d+)\.", name)
+        return not (only_dead and m and _alive(int(m.group(1))))
+
+    for link in list(folder.rglob(CHECKPOINT_LINK)):
+        if link.is_symlink() and owner_gone(os.readlink(link)):
+            recover_checkpoint(link.parent)
+    for p in sorted(folder.rglob(f"*{TEMP_MARK}*"), key=lambda q: len(q.parts), reverse=True):
+        if not owner_gone(p.name) or not (p.exists() or p.is_symlink()):
             continue
         with contextlib.suppress(OSError):
-            p.unlink()
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
             removed.append(p.name)
     return removed
+
+
+# ----------------------------------------------------------------------------- checkpoints
+#: in a run's folder during the run: a symlink to the folder of the current checkpoint; the
+#: files of the checkpoint (history.csv, cell.usdc, summary.json) are symlinks through it
+CHECKPOINT_LINK = ".wrbc-checkpoint"
+
+
+class CheckpointFiles:
+    """Files that describe one moment, switched together by one rename.
+
+    Each checkpoint is written into a new hidden folder (``.wrbc-tmp.<pid>.checkpoint-<n>``) and
+    flushed; one ``rename`` of the symlink :data:`CHECKPOINT_LINK` then makes it current. The
+    files in the output folder are symlinks through that link (made, dangling, before the first
+    checkpoint), so a reader sees every file of one checkpoint or of the next, never a mix —
+    whatever stops the writer, kill -9 included (three renames of separate files take
+    milliseconds on a journalling file system: a kill between them would leave files that
+    disagree). :meth:`finish` turns the symlinks into regular files (hard links to the last
+    checkpoint's, each replacement atomic and showing that same checkpoint) and removes the
+    hidden folder; a killed writer's is finished by the next writer of the folder."""
+
+    def __init__(self, folder: str | Path, names: Iterable[str]):
+        self.folder = Path(folder)
+        self.names = list(names)
+        self.seq = 0
+        self.current: Path | None = None
+        for name in self.names:
+            _symlink_over(self.folder / name, f"{CHECKPOINT_LINK}/{name}")
+
+    def write(self, items: Iterable[tuple[str, Callable[[Path], None]]]) -> None:
+        """Write ``(name, write)`` for the names given at construction into a new checkpoint and
+        make it current; on any error the current one stays (and the new one is removed)."""
+        items = list(items)
+        assert sorted(n for n, _ in items) == sorted(self.names), (items, self.names)
+        self.seq += 1
+        d = self.folder / f"{TEMP_MARK}{os.getpid()}.checkpoint-{self.seq}"
+        try:
+            d.mkdir()
+            for name, write in items:
+                try:
+                    write(d / name)
+                    fd = os.open(d / name, os.O_RDONLY)
+                    try:
+                        os.fsync(fd)
+                    finally:
+                        os.close(fd)
+                except OSError as exc:
+                    raise OSError(exc.errno, exc.strerror or str(exc), str(self.folder / name)) from exc
+            _fsync_dir(d)
+        except BaseException:
+            shutil.rmtree(d, ignore_errors=True)
+            raise
+        with deferred_signals():  # the switch and the removal of the old checkpoint, whole
+            try:
+                _symlink_over(self.folder / CHECKPOINT_LINK, d.name)
+            except BaseException:
+                shutil.rmtree(d, ignore_errors=True)
+                raise
+            old, self.current = self.current, d
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+
+    def finish(self) -> None:
+        """The files as regular files of the last checkpoint; the hidden folder and link removed."""
+        if self.current is not None:
+            with deferred_signals():
+                _materialize(self.folder, self.current, self.names)
+            self.current = None
+
+
+def _fsync_dir(d: Path) -> None:
+    fd = os.open(d, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _symlink_over(path: Path, target: str) -> None:
+    """``path`` → ``target``, replacing whatever ``path`` was in one rename."""
+    tmp = path.parent / f"{TEMP_MARK}{os.getpid()}.{path.name}.link"
+    with contextlib.suppress(FileNotFoundError):
+        tmp.unlink()
+    os.symlink(target, tmp)
+    os.replace(tmp, path)
+
+
+def _materialize(folder: Path, current: Path, names: Iterable[str]) -> None:
+    for name in names:
+        top, real = folder / name, current / name
+        if not real.exists():
+            with contextlib.suppress(FileNotFoundError):
+                if top.is_symlink():
+                    top.unlink()
+            continue
+        tmp = folder / f"{TEMP_MARK}{os.getpid()}.{name}.final"
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        try:
+            os.link(real, tmp)
+        except OSError:  # no hard links here: a copy, written atomically
+            import shutil as _sh
+
+            _sh.copy2(real, tmp)
+        os.replace(tmp, top)
+    with contextlib.suppress(FileNotFoundError):
+        (folder / CHECKPOINT_LINK).unlink()
+    shutil.rmtree(current, ignore_errors=True)
+
+
+def recover_checkpoint(folder: str | Path) -> None:
+    """A killed writer's checkpoint in ``folder``: its files made regular (every one showing the
+    checkpoint the link points at), the link and checkpoint folders removed."""
+    folder = Path(folder)
+    link = folder / CHECKPOINT_LINK
+    if not link.is_symlink():
+        return
+    current = folder / os.readlink(link)
+    prefix = f"{CHECKPOINT_LINK}/"
+    names = [p.name for p in folder.iterdir() if p.is_symlink() and os.readlink(p).startswith(prefix)]
+    _materialize(folder, current, names)
 
 
 def _alive(pid: int) -> bool:
@@ -198,16 +331,15 @@ class OutputFolder:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{self.what}, pid {os.getpid()} on {socket.gethostname()}, since "
                       f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n".encode(), 0)
-        remove_temporaries(self.path)  # those of dead writers (a live one below, e.g. a sweep's run, keeps its own)
-        if self.fresh and earlier_run:
-            for name in RUN_OUTPUTS:
-                with contextlib.suppress(FileNotFoundError, IsADirectoryError):
-                    (self.path / name).unlink()
-            export = self.path / "export"
-            if export.is_dir():
-                import shutil
-
-                shutil.rmtree(export, ignore_errors=True)
+        with deferred_signals():  # a folder cleaned whole or not at all by an interrupt
+            remove_temporaries(self.path)  # dead writers' (a live one below, e.g. a sweep's run, keeps its own)
+            if self.fresh and earlier_run:
+                for name in RUN_OUTPUTS:  # summary.json first: the folder stops claiming a run
+                    with contextlib.suppress(FileNotFoundError, IsADirectoryError):
+                        (self.path / name).unlink()
+                export = self.path / "export"
+                if export.is_dir():
+                    shutil.rmtree(export, ignore_errors=True)
         return self
 
     def __exit__(self, kind, value, tb) -> None:

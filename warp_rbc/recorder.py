@@ -1,8 +1,8 @@
 """What a run leaves behind while it runs: history rows and USD frames, and at every checkpoint
 (``output.checkpoint_every`` rows), on an interrupt, an instability and at the end the three
-files that describe one moment — ``history.csv``, ``cell.usdc`` and ``summary.json`` — written
-together (:func:`warp_rbc.io.atomic_write_many`), so that they agree on the last recorded step
-whatever stops the run. Between checkpoints summary.json is marked ``"partial": true`` and holds
+files that describe one moment — ``history.csv``, ``cell.usdc`` and ``summary.json`` — switched
+together (:class:`warp_rbc.io.CheckpointFiles`: one rename), so that they agree on the last
+recorded step whatever stops the run, kill -9 included. Between checkpoints summary.json is marked ``"partial": true`` and holds
 what is known (the last row, why the run stopped when it did)."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from . import measures
-from .io import atomic_write_many, csv_text, deferred_signals, json_text, text_writer
+from .io import CheckpointFiles, csv_text, deferred_signals, json_text, text_writer
 from .progress import Progress
 
 #: ``mode_amplitude``: the shape's displacement from rest projected on its displacement at the
@@ -86,6 +86,10 @@ class Recorder:
                                    traction_range_Pa=traction_range_Pa)
             if schedule is not None and physical_time:
                 self.usd.set_beam_schedule(schedule, self.codes_per_sim_second)
+        self.files = None
+        if out_dir is not None:  # the three files of a checkpoint, switched together
+            self.files = CheckpointFiles(out_dir, ["history.csv"] + (["cell.usdc"] if self.usd is not None else [])
+                                         + ["summary.json"])
 
     @property
     def rows(self) -> int:
@@ -148,11 +152,16 @@ class Recorder:
             return
         summary = summary if summary is not None else self.interim_summary(stopped)
         rows = list(zip(*[self.history[k] for k in HISTORY_COLUMNS]))
-        items = [(self.out / "history.csv", text_writer(csv_text(HISTORY_COLUMNS, rows)))]
-        if self.usd is not None and self.usd.time_codes:
-            items.append((self.usd.path, self.usd.writer()))
-        items.append((self.out / "summary.json", text_writer(json_text(summary))))
-        atomic_write_many(items)
+        items = [("history.csv", text_writer(csv_text(HISTORY_COLUMNS, rows)))]
+        if self.usd is not None:
+            items.append(("cell.usdc", self.usd.writer()))
+        items.append(("summary.json", text_writer(json_text(summary))))
+        self.files.write(items)
+
+    def finish(self) -> None:
+        """The checkpoint's files as regular files (at the end, on an interrupt or an instability)."""
+        if self.files is not None:
+            self.files.finish()
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v, dtype=float) for k, v in self.history.items()}

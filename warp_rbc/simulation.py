@@ -124,9 +124,10 @@ class Simulation:
 
         The folder is held for this run alone (warp_rbc.io.OutputFolder: a second live run into
         it is refused; an earlier run's outputs are removed first). history.csv, cell.usdc and
-        summary.json are written together at every checkpoint (summary.json ``"partial": true``
-        until the end), and once more on an interrupt or an InstabilityError with ``"stopped"``
-        saying why, so the three always describe the same last step."""
+        summary.json are switched together at every checkpoint (warp_rbc.io.CheckpointFiles;
+        summary.json ``"partial": true`` until the end), and once more on an interrupt or an
+        InstabilityError with ``"stopped"`` saying why, so the three always describe the same
+        last step."""
         from . import __version__
 
         scene, model = self.scene, self.model
@@ -155,10 +156,16 @@ class Simulation:
                 except InstabilityError as exc:
                     rec.progress.close()
                     rec.checkpoint(stopped=f"instability: {exc}")
+                    rec.finish()
                     raise
                 except KeyboardInterrupt:
                     rec.progress.close()
                     rec.checkpoint(stopped="interrupted")
+                    rec.finish()
+                    raise
+                except OSError:  # an output could not be written: the last checkpoint stays, made regular
+                    with contextlib.suppress(OSError):
+                        rec.finish()
                     raise
             self.launches = launches
             x = self.state.vertices_um()
@@ -175,6 +182,7 @@ class Simulation:
             summary.update(rec.bookkeeping())
             if out is not None:
                 rec.checkpoint(summary=summary)
+                rec.finish()
                 if scene.output.plots:
                     from .figures import history_figure
                     from .render import render_cell
