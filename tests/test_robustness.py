@@ -243,3 +243,26 @@ def test_an_instability_leaves_a_partial_summary_that_agrees(tmp_path, monkeypat
     assert summary["partial"] is True and summary["stopped"].startswith("instability: instability at step")
     assert summary["steps"] <= 200 and summary["history_rows"] >= 5
     assert sorted(p.name for p in out.iterdir()) == ["cell.usdc", "history.csv", "scene.toml", "summary.json"]
+
+
+WRITER = """
+import os, sys
+from pathlib import Path
+from warp_rbc.io import CheckpointFiles
+files = CheckpointFiles(Path({folder!r}), ["a.txt", "b.txt"])
+for k in range(3):
+    files.write([("a.txt", lambda p, k=k: p.write_text(f"a{{k}}")), ("b.txt", lambda p, k=k: p.write_text(f"b{{k}}"))])
+os._exit(9)  # killed before finish(): the files are symlinks into the last checkpoint
+"""
+
+
+def test_a_killed_writers_checkpoint_becomes_regular_files_for_the_next_writer(tmp_path):
+    from warp_rbc.io import remove_temporaries
+
+    subprocess.run([sys.executable, "-c", WRITER.format(folder=str(tmp_path))], check=False, timeout=60)
+    assert (tmp_path / "a.txt").is_symlink() and (tmp_path / "a.txt").read_text() == "a2"
+    assert (tmp_path / "b.txt").read_text() == "b2"
+    remove_temporaries(tmp_path)  # what the next writer of the folder (or of a folder above it) does
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]
+    assert not (tmp_path / "a.txt").is_symlink() and (tmp_path / "a.txt").read_text() == "a2"
+    assert (tmp_path / "b.txt").read_text() == "b2"
