@@ -47,8 +47,10 @@ def test_the_natural_cell_stretches_along_the_foci():
     assert s["converged"]
     assert abs(s["volume_change_rel"]) < 1e-6
     before, after = np.ptp(x0, axis=0), np.ptp(x, axis=0)
-    # measured (docs/natural_cell.md): 7.820 -> 8.142 µm along x, 7.820 -> 7.544 µm along z
-    assert after[0] == pytest.approx(8.142, abs=0.02)
-    assert after[2] == pytest.approx(7.544, abs=0.02)
+    # measured (docs/natural_cell.md): 7.820 -> 8.159 µm along x, 7.820 -> 7.507 µm along z,
+    # the thickness 2.566 -> 2.662 µm
+    assert after[0] == pytest.approx(8.159, abs=0.01)
+    assert after[2] == pytest.approx(7.507, abs=0.01)
+    assert after[1] == pytest.approx(2.662, abs=0.01)
     assert after[1] > before[1]  # the rim thickens as the disc is pulled out along x
     assert np.isfinite(x).all()
