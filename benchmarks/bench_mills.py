@@ -125,8 +125,8 @@ def main(argv=None):
     print("force_pN  axial_um  transverse_um  steps  substeps  wall_s  volume_change")
     err_a, err_t = [], []
     for r in rows:
-        print(f"{r['value']:8.2f}  {r['axial_diameter_um']:8.3f}  {r['transverse_diameter_um']:13.3f}  {r['steps']:5d}  "
-              f"{r['substeps']:8d}  {r['wall_time_s']:6.2f}  {r['volume_change_rel']:.1e}")
+        print(f"{r['value']:8.2f}  {r['axial_diameter_um']:8.3f}  {r['transverse_diameter_um']:13.3f}  "
+              f"{r['steps']:5d}  {r['substeps']:8d}  {r['wall_time_s']:6.2f}  {r['volume_change_rel']:.1e}")
         k = int(np.argmin(np.abs(data["force_pN"] - r["value"])))
         err_a.append(r["axial_diameter_um"] - data["axial_mean_um"][k])
         err_t.append(r["transverse_diameter_um"] - data["transverse_mean_um"][k])
