@@ -87,3 +87,26 @@ def test_the_smooth_fit_is_refused_for_the_disc_and_kept_for_spheres():
     ref = disc.vertices_um.max(axis=0) - disc.vertices_um.min(axis=0)  # the vertex measure, in NumPy
     assert ext["extent_measure"] == "vertices"
     assert (ext["major_axis_um"], ext["minor_axis_um"], ext["z_extent_um"]) == tuple(ref)
+
+
+def test_a_run_of_the_natural_cell_reports_vertex_measures_and_no_rest_deformation():
+    # the summary of a load-free biconcave cell: the vertex extents (the smooth fit does not
+    # apply), the Evans–Fung diameter and thickness, and the pull diameters along x
+    import warnings
+
+    from warp_rbc.scene import scene_from_dict
+    from warp_rbc.simulation import Simulation
+
+    scene = scene_from_dict({"cell": {"shape": "biconcave", "mesh_level": 3}, "solver": {"max_steps": 200},
+                             "output": {"usd": False, "plots": False}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = Simulation(scene)
+        s = sim.run(quiet=True).summary
+    rest = sim.model.rest_vertices_um
+    assert s["extent_measure"] == "vertices" and s["fit_rms_um"] is None
+    assert s["initial_diameter_um"] == np.ptp(rest[:, 0])  # the rest shape's own x extent
+    assert abs(s["deformation_percent"]) < 1e-9  # no load: the rest shape stays (round-off only)
+    assert s["axial_diameter_um"] == pytest.approx(D0, rel=2e-3)
+    assert s["transverse_diameter_um"] == pytest.approx(D0, rel=2e-3)
+    assert s["z_extent_um"] == pytest.approx(2.57, rel=5e-3)

@@ -249,7 +249,7 @@ def run_setting(scene_path: str | Path, setting: Setting, user_overrides: dict |
         row.update(mesh_vertices=s["mesh_vertices"], steps=s["steps"], retraces=s["retraces"],
                    converged=s["converged"], optics_wall_time_s=s["optics_wall_time_s"],
                    major_axis_um=s["major_axis_um"], z_extent_um=s["z_extent_um"],
-                   peak_traction_Pa=s["peak_traction_Pa"], initial_diameter_um=s["initial_diameter_um"],
+                   peak_traction_Pa=s["peak_vertex_traction_Pa"], initial_diameter_um=s["initial_diameter_um"],
                    net_force_pN=[float(c) for c in s["net_optical_force_pN"]])
     return row
 

@@ -167,6 +167,25 @@ def extents_um(vertices_um: np.ndarray, smooth: bool) -> dict:
     return {**out, "fit_degree": None, "fit_rms_um": None, "extent_measure": "vertices"}
 
 
+def pull_diameters_um(vertices_um: np.ndarray, axis=(1.0, 0.0, 0.0), n_directions: int = 360) -> dict:
+    """The diameters of a cell pulled along ``axis`` (µm): ``axial_diameter_um``, the vertices'
+    extent along it; ``transverse_diameter_um``, the largest extent across it (the widest caliper
+    of the shape projected on the plane normal to the axis, over ``n_directions`` directions —
+    the width measured in the image of a cell lying flat, Mills et al. 2004)."""
+    x = np.asarray(vertices_um, dtype=np.float64)
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(a, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    ang = np.linspace(0.0, np.pi, n_directions, endpoint=False)
+    proj = x @ (np.cos(ang)[:, None] * e1[None, :] + np.sin(ang)[:, None] * e2[None, :]).T
+    s = x @ a
+    return {"axial_diameter_um": float(s.max() - s.min()),
+            "transverse_diameter_um": float((proj.max(axis=0) - proj.min(axis=0)).max())}
+
+
 def vertex_extents_um(vertices_um: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices_um, dtype=np.float64)
     return v.max(axis=0) - v.min(axis=0)

@@ -18,8 +18,11 @@ from .progress import Progress
 #: ``mode_amplitude``: the shape's displacement from rest projected on its displacement at the
 #: last change of the Control (1 at the change, 0 at rest; NaN before any change), see
 #: :meth:`warp_rbc.coupling.base.Coupling.mode_amplitude`
+#: ``axial_diameter_um`` / ``transverse_diameter_um``: the extent along the pull axis (a beads
+#: load's, else x) and the widest extent across it (warp_rbc.measures.pull_diameters_um)
 HISTORY_COLUMNS = ["step", "time_s", "major_axis_um", "minor_axis_um", "z_extent_um", "volume_um3", "residual",
-                   "retraces", "pressure_Pa", "elastic_energy_pN_um", "mode_amplitude"]
+                   "retraces", "pressure_Pa", "elastic_energy_pN_um", "mode_amplitude", "axial_diameter_um",
+                   "transverse_diameter_um"]
 
 FRAMES_PER_SECOND = 24.0
 #: radius (µm) of the surface disc the quoted peak traction is averaged over (area π r² ≈ 3.1 µm²)
@@ -61,7 +64,10 @@ class Recorder:
 
     def __init__(self, scene, faces: np.ndarray, out_dir: Path | None, physical_time: bool, quiet: bool,
                  version: str, partial_summary=None, traction_range_Pa=None, schedule=None,
-                 force_tolerance: float | None = None, iteration_of=None):
+                 force_tolerance: float | None = None, iteration_of=None, extents=None):
+        #: the shape measure of each row: ``extents(x)`` → the dict of warp_rbc.measures.extents_um
+        #: (with the pull diameters); the smooth fit by default
+        self.extents = extents or measures.smooth_extents_um
         self.out = out_dir
         self.faces = faces
         self.physical_time = physical_time
@@ -101,15 +107,16 @@ class Recorder:
     def row(self, state, x: np.ndarray, residual: float, energy: float, retraces: int, pressure_Pa,
             traction_Pa=None, force: bool = False, mode_amplitude: float | None = None) -> dict | None:
         """Record the state if ``frame_every`` steps have passed since the last row (or ``force``);
-        returns the smooth-fit extents when it recorded."""
+        returns the row's extents when it recorded."""
         if self._last_step is not None and state.step == self._last_step:
             return None
         if not force and self._last_step is not None and state.step - self._last_step < self.frame_every:
             return None
-        ext = measures.smooth_extents_um(x)
+        ext = self.extents(x)
         values = [state.step, state.time_s if self.physical_time else np.nan, ext["major_axis_um"],
                   ext["minor_axis_um"], ext["z_extent_um"], measures.volume_um3(x, self.faces), residual, retraces,
-                  pressure_Pa, energy, mode_amplitude]
+                  pressure_Pa, energy, mode_amplitude, ext.get("axial_diameter_um"),
+                  ext.get("transverse_diameter_um")]
         with deferred_signals():  # a row and its USD frame, or neither
             for k, v in zip(HISTORY_COLUMNS, values):
                 self.history[k].append(np.nan if v is None else v)

@@ -49,6 +49,10 @@ class Simulation:
             warnings.warn("membrane.bending_modulus_pN_um = 0: without bending the result depends on the mesh "
                           "resolution (docs/physics.md §8)", stacklevel=2)
         self.mode = scene.coupling_mode
+        #: the smooth spherical-harmonic extents only where they apply (decided on the rest shape,
+        #: docs/physics.md §11), else the vertex extents; the diameters along the pull axis beside them
+        self.smooth_measure = measures.smooth_fit_applies(self.model.rest_vertices_um, self.model.faces)
+        self.pull_axis = next((tuple(x.axis) for x in scene.loads if x.kind == "beads"), (1.0, 0.0, 0.0))
         self.control = Control.of_scene(scene)
         self.terms: list[Term] = build_terms(self.model, scene.source)
         self.constraints = build_constraint_list(self.model)
@@ -111,6 +115,11 @@ class Simulation:
     def retraces(self) -> int:
         return self.optics.retraces if self.optics is not None else 0
 
+    def extents(self, x: np.ndarray) -> dict:
+        """The shape measures of positions ``x`` (µm): warp_rbc.measures.extents_um with the run's
+        choice of measure, and the axial and transverse diameters along the pull axis."""
+        return {**measures.extents_um(x, self.smooth_measure), **measures.pull_diameters_um(x, self.pull_axis)}
+
     def record(self, x: np.ndarray, residual: float, energy: float, force: bool = False):
         """A history row (and USD frame) of the current state; the smooth-fit extents when recorded."""
         last = self.optics.last if self.optics is not None else None
@@ -137,7 +146,7 @@ class Simulation:
                 hold.enter_context(OutputFolder(out, "run"))
                 write_resolved_scene(out, scene)
             t0 = time.perf_counter()
-            rest = measures.smooth_extents_um(model.rest_vertices_um)
+            rest = self.extents(model.rest_vertices_um)
 
             def partial() -> dict:
                 return {"mode": self.mode, "converged": False, "wall_time_s": time.perf_counter() - t0,
@@ -149,7 +158,7 @@ class Simulation:
                                        partial_summary=partial, traction_range_Pa="run",
                                        schedule=schedule.beams if schedule is not None else None,
                                        iteration_of=(lambda: self.coupling.iterations + 1)
-                                       if self.mode == "iterative" else None)
+                                       if self.mode == "iterative" else None, extents=self.extents)
             with counting_launches() as launches:
                 try:
                     info = self.coupling.run()
@@ -170,7 +179,7 @@ class Simulation:
             self.launches = launches
             x = self.state.vertices_um()
             energy = self.stepper.elastic_energy(self.state)
-            final_ext = self.record(x, info.residual, energy, force=True) or measures.smooth_extents_um(x)
+            final_ext = self.record(x, info.residual, energy, force=True) or self.extents(x)
             reason = getattr(info, "reason", "") or ("converged" if info.converged else "stopped")
             rec.progress.close(None if quiet else f"{'converged' if info.converged else 'not converged'} after "
                                                   f"{self.state.step} steps, {self.retraces} retraces, "
@@ -210,6 +219,9 @@ class Simulation:
             "major_axis_vertices_um": ext["major_axis_vertices_um"],
             "minor_axis_vertices_um": ext["minor_axis_vertices_um"],
             "z_extent_vertices_um": ext["z_extent_vertices_um"],
+            "extent_measure": ext["extent_measure"],
+            "axial_diameter_um": ext["axial_diameter_um"], "transverse_diameter_um": ext["transverse_diameter_um"],
+            "pull_axis": list(self.pull_axis),
             "initial_diameter_um": d0, "deformation_percent": 100.0 * (ext["major_axis_um"] / d0 - 1.0),
             "volume_um3": vol, "volume_change_rel": vol / model.volume0_um3 - 1.0,
             "area_change_rel": area / model.area0_um2 - 1.0,

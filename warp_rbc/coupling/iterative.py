@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import measures
 from .base import Coupling, RelaxInfo
 
 #: retraces before the loop gives up, and the share of max_steps one relaxation gets
@@ -43,7 +42,7 @@ class IterativeCoupling(Coupling):
             info = self.relax(max_steps=max(sv.max_steps // ITERATION_SHARE, 1))
             self.iterations = k + 1
             x_eq = sim.state.vertices_um()
-            a, b = measures.smooth_extents_um(x_eq), measures.smooth_extents_um(x_trace)
+            a, b = sim.extents(x_eq), sim.extents(x_trace)
             self.iteration_extents.append({key: a[key] for key in EXTENT_KEYS})
             change = max(abs(a[key] / b[key] - 1.0) for key in ("major_axis_um", "z_extent_um"))
             if (change < sv.shape_tolerance and info.converged) or sim.state.step >= sv.max_steps:
