@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from warp_rbc.beads import contact_patches, read_stretch_data, stretch_diameters_um
+from warp_rbc.beads import contact_patches, read_stretch_data
+from warp_rbc.measures import pull_diameters_um
 from warp_rbc.continuation import run_continuation
 from warp_rbc.errors import SceneError
 from warp_rbc.scene import load_scene
@@ -81,13 +82,13 @@ def test_diameters_of_an_ellipsoid():
     u, v = np.meshgrid(np.linspace(0, np.pi, 181), np.linspace(0, 2 * np.pi, 360, endpoint=False))
     a, b, c = 5.0, 2.0, 1.2
     pts = np.stack([a * np.cos(u), b * np.sin(u) * np.cos(v), c * np.sin(u) * np.sin(v)], -1).reshape(-1, 3)
-    d = stretch_diameters_um(pts, (1.0, 0.0, 0.0))
+    d = pull_diameters_um(pts, (1.0, 0.0, 0.0))
     assert d["axial_diameter_um"] == pytest.approx(2 * a, rel=1e-12)
     assert d["transverse_diameter_um"] == pytest.approx(2 * b, rel=1e-6)
     # the same body turned: the pull axis along (1, 1, 0)/√2, the wide direction along z
     rot = np.array([[1 / np.sqrt(2), 0, -1 / np.sqrt(2)], [1 / np.sqrt(2), 0, 1 / np.sqrt(2)], [0, 1, 0]])
     turned = pts @ rot.T
-    d = stretch_diameters_um(turned, rot @ [1.0, 0.0, 0.0])
+    d = pull_diameters_um(turned, rot @ [1.0, 0.0, 0.0])
     assert d["axial_diameter_um"] == pytest.approx(2 * a, rel=1e-12)
     assert d["transverse_diameter_um"] == pytest.approx(2 * b, rel=1e-4)
     assert abs(np.dot(d["transverse_direction"], rot @ [0.0, 1.0, 0.0])) == pytest.approx(1.0, abs=1e-3)

@@ -8,7 +8,7 @@ patches carry exactly ±F and the net force vanishes. A dead load (the pull keep
 while the patch moves); energy W = −Σ f_i·x_i, the twin the tests differentiate. Scaled by the
 Control's ``load_scale`` like every load (docs/architecture.md, "Adding a term").
 
-:func:`stretch_diameters_um` gives the two measured diameters of the paper: the axial one (the
+:func:`warp_rbc.measures.pull_diameters_um` gives the two measured diameters of the paper: the axial one (the
 extent along the pull axis) and the transverse one (the largest extent across it).
 """
 
@@ -38,27 +38,6 @@ def contact_patches(rest_vertices_um: np.ndarray, axis, contact_diameter_um: flo
     s = (x - c) @ unit_axis(axis)
     return tuple(np.flatnonzero(np.linalg.norm(x - x[j], axis=1) <= 0.5 * contact_diameter_um)
                  for j in (int(np.argmin(s)), int(np.argmax(s))))
-
-
-def stretch_diameters_um(vertices_um: np.ndarray, axis=(1.0, 0.0, 0.0), n_directions: int = 360) -> dict:
-    """The diameters of a stretched cell (µm): ``axial_diameter_um``, the extent along the pull axis;
-    ``transverse_diameter_um``, the largest extent across it (the widest caliper of the shape
-    projected on the plane normal to the axis, over ``n_directions`` directions of that plane — the
-    width the paper measures in the image of a cell lying flat)."""
-    x = np.asarray(vertices_um, dtype=np.float64)
-    a = unit_axis(axis)
-    s = x @ a
-    helper = np.array([0.0, 0.0, 1.0]) if abs(a[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
-    e1 = np.cross(a, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
-    ang = np.linspace(0.0, np.pi, n_directions, endpoint=False)
-    dirs = np.cos(ang)[:, None] * e1[None, :] + np.sin(ang)[:, None] * e2[None, :]
-    proj = x @ dirs.T
-    width = proj.max(axis=0) - proj.min(axis=0)
-    k = int(np.argmax(width))
-    return {"axial_diameter_um": float(s.max() - s.min()), "transverse_diameter_um": float(width[k]),
-            "transverse_direction": dirs[k].tolist()}
 
 
 class BeadsTerm(_ScaledLoad):

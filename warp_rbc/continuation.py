@@ -21,7 +21,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .beads import stretch_diameters_um
+from .measures import pull_diameters_um
 from .errors import InstabilityError
 from .scene import QUIET_OUTPUT, Scene, load_scene, scene_from_dict
 
@@ -29,14 +29,6 @@ from .scene import QUIET_OUTPUT, Scene, load_scene, scene_from_dict
 ROW_KEYS = ("converged", "steps", "retraces", "volume_change_rel", "area_change_rel", "major_axis_um",
             "minor_axis_um", "wall_time_s")
 COLUMNS = ("axial_diameter_um", "transverse_diameter_um", *ROW_KEYS, "substeps", "stopped")
-
-
-def pull_axis(scene: Scene) -> tuple[float, float, float]:
-    """The axis the diameters are measured along: the first beads load's, else x."""
-    for load in scene.loads:
-        if load.kind == "beads":
-            return tuple(load.axis)
-    return (1.0, 0.0, 0.0)
 
 
 def _is_number(v) -> bool:
@@ -73,7 +65,7 @@ def solve_point(make, param: str, value, x_prev, device: str = "cpu"):
     t0 = time.perf_counter()
     summary = sim.run(quiet=True).summary
     x = sim.vertices
-    row = {"value": value, **stretch_diameters_um(x, pull_axis(scene))}
+    row = {"value": value, **pull_diameters_um(x, scene.pull_axis)}
     row.pop("transverse_direction")
     row.update({k: summary.get(k) for k in ROW_KEYS})
     row["wall_time_s"] = time.perf_counter() - t0

@@ -182,8 +182,10 @@ def pull_diameters_um(vertices_um: np.ndarray, axis=(1.0, 0.0, 0.0), n_direction
     ang = np.linspace(0.0, np.pi, n_directions, endpoint=False)
     proj = x @ (np.cos(ang)[:, None] * e1[None, :] + np.sin(ang)[:, None] * e2[None, :]).T
     s = x @ a
-    return {"axial_diameter_um": float(s.max() - s.min()),
-            "transverse_diameter_um": float((proj.max(axis=0) - proj.min(axis=0)).max())}
+    width = proj.max(axis=0) - proj.min(axis=0)
+    k = int(np.argmax(width))
+    return {"axial_diameter_um": float(s.max() - s.min()), "transverse_diameter_um": float(width[k]),
+            "transverse_direction": (np.cos(ang[k]) * e1 + np.sin(ang[k]) * e2).tolist()}
 
 
 def vertex_extents_um(vertices_um: np.ndarray) -> np.ndarray:

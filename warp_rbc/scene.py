@@ -371,6 +371,11 @@ class Scene:
     source: str = "<scene>"
 
     @property
+    def pull_axis(self) -> tuple[float, float, float]:
+        """The axis the axial and transverse diameters are measured along: the first beads load's, else x."""
+        return next((tuple(load.axis) for load in self.loads if load.kind == "beads"), (1.0, 0.0, 0.0))
+
+    @property
     def coupling_mode(self) -> str:
         """How the run couples light and membrane: ``solver.mode`` when the scene has beams, else
         ``"equilibrium"`` (the membrane under its prescribed loads alone)."""

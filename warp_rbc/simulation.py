@@ -52,7 +52,7 @@ class Simulation:
         #: the smooth spherical-harmonic extents only where they apply (decided on the rest shape,
         #: docs/physics.md §11), else the vertex extents; the diameters along the pull axis beside them
         self.smooth_measure = measures.smooth_fit_applies(self.model.rest_vertices_um, self.model.faces)
-        self.pull_axis = next((tuple(x.axis) for x in scene.loads if x.kind == "beads"), (1.0, 0.0, 0.0))
+        self.pull_axis = scene.pull_axis
         self.control = Control.of_scene(scene)
         self.terms: list[Term] = build_terms(self.model, scene.source)
         self.constraints = build_constraint_list(self.model)
