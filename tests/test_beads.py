@@ -198,3 +198,25 @@ def test_an_unreachable_point_stops_the_ramp_with_its_cause():
                             overrides={**QUICK, "solver.max_steps": 30}, max_halvings=2)
     assert len(rows) == 2 and not rows[-1]["converged"]
     assert "not converged" in rows[-1]["stopped"] and "halved 2 times" in rows[-1]["stopped"]
+
+
+def test_sweep_over_the_bead_force_is_a_continuation(tmp_path, capsys):
+    # `warp-rbc sweep SCENE --param loads.0.force_pN`: one ramp, each force from the previous
+    # equilibrium, into sweep.csv; the pull stretches the cell along x and narrows it across,
+    # monotonically, with the volume held
+    import csv
+
+    from warp_rbc.cli import main
+
+    out = tmp_path / "ramp"
+    code = main(["sweep", "scenes/mills_stretch.toml", "--param", "loads.0.force_pN", "--values", "0,40,80",
+                 "--out", str(out), "--set", "cell.mesh_level=2"])
+    assert code == 0, capsys.readouterr().err
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert [float(r["loads.0.force_pN"]) for r in rows] == [0.0, 40.0, 80.0]
+    axial = [float(r["axial_diameter_um"]) for r in rows]
+    transverse = [float(r["transverse_diameter_um"]) for r in rows]
+    assert axial[0] < axial[1] < axial[2] and transverse[0] > transverse[1] > transverse[2]
+    assert all(r["converged"] == "True" for r in rows)
+    assert max(abs(float(r["volume_change_rel"])) for r in rows) < 1e-6
+    assert "continuation" in capsys.readouterr().out

@@ -47,7 +47,7 @@ traction averaged over a 1 um radius disc (per-vertex maximum: peak_vertex_tract
 
 exit status: 0 done; 2 bad scene, option or input file (one line naming file and key, nothing
 written), or an output folder another live run is writing; 3 numerical instability (names the
-step and cause); 4 an output could not be written (disk full); 130 interrupted; 143 terminated.
+step and cause), or a continuation sweep that had to stop (names the point and why); 4 an output could not be written (disk full); 130 interrupted; 143 terminated.
 Run 'warp-rbc COMMAND --help' for the options of a command."""
 
 DEVICE_FORMS = "cpu, cuda, cuda:N"
@@ -233,8 +233,11 @@ def cmd_sweep(args) -> int:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise SceneError("--values", str(v), f"not a number ({args.param} is plotted against the result)",
                              "comma-separated numbers")
-    from .executors import make_runner
     from .io import OutputFolder
+
+    if args.param.split(".", 1)[0] in CONTINUED_TABLES and len(modes) == 1:
+        return _sweep_by_continuation(args, path, overrides, values, modes[0], out)
+    from .executors import make_runner
 
     with make_runner(args.executor) as runner, OutputFolder(out, "sweep", fresh=False):
         summaries = run_sweep(tasks, args.param, out, runner=runner, title=scene.title)
@@ -245,6 +248,35 @@ def cmd_sweep(args) -> int:
                   f"z extent {s['z_extent_um']:.4f} µm"
                   + ("" if s["converged"] else f", not converged ({s.get('stopped')})") + f", {s['wall_time_s']:.2f} s")
         print(f"wrote {out}/sweep.csv and sweep.png")
+    return 0
+
+
+#: a sweep over a key of these tables (a load, the trap, a beam) and one mode is a continuation:
+#: each point starts from the previous equilibrium, a jump too large is sub-stepped
+CONTINUED_TABLES = ("loads", "trap", "beams")
+
+
+def _sweep_by_continuation(args, path: Path, overrides: dict, values: list, mode: str, out: Path) -> int:
+    """``sweep`` over a load or the trap: warp_rbc.continuation into ``out/sweep.csv`` (and the
+    shapes of every point); exit 3 when the ramp had to stop, with the reason."""
+    from .continuation import run_continuation
+    from .io import OutputFolder
+
+    def progress(row):
+        if not args.quiet:
+            d = row.get("axial_diameter_um")
+            print(f"{args.param} = {row['value']!s:>8}: axial {d if d is None else f'{d:.4f}'} µm, transverse "
+                  f"{row.get('transverse_diameter_um')} µm, {row.get('substeps', 0)} sub-steps"
+                  + (f", stopped: {row['stopped']}" if row.get("stopped") else ""), flush=True)
+
+    with OutputFolder(out, "sweep", fresh=False):
+        rows = run_continuation(path, args.param, values, out, overrides={**overrides, "solver.mode": mode},
+                                device=args.device, on_point=progress)
+    if not args.quiet:
+        print(f"wrote {out}/sweep.csv (continuation: each point from the previous equilibrium)")
+    if rows and rows[-1].get("stopped"):
+        print(f"warp-rbc: sweep stopped: {rows[-1]['stopped']}", file=sys.stderr)
+        return 3
     return 0
 
 
