@@ -20,9 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scipy import special
 
-from .measures import _lm, _trig_part, fit_degree_for
+from .measures import _lm, _trig_part, fit_degree_for, legendre_factors
 
 
 @dataclass(frozen=True)
@@ -62,13 +61,10 @@ def sph_harm_with_gradient(unit: np.ndarray, degree: int) -> tuple[np.ndarray, n
         return _BASIS_CACHE[key]
     theta = np.arccos(np.clip(unit[:, 2], -1.0, 1.0))
     phi = np.arctan2(unit[:, 1], unit[:, 0])
-    l, m = _lm(degree)
+    _, m = _lm(degree)
     z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
     sin_t = np.sqrt(1.0 - z * z)
-    p, dp_dz = special.assoc_legendre_p_all(degree, degree, z, norm=True, diff_n=1)
-    scale = np.where(m == 0, 1.0, np.sqrt(2.0) * (-1.0) ** np.abs(m)) / np.sqrt(2.0 * np.pi)
-    leg = p[l, np.abs(m), :].T * scale
-    dleg_dtheta = -(dp_dz[l, np.abs(m), :].T * sin_t[:, None]) * scale
+    leg, dleg_dtheta = legendre_factors(theta, degree, derivative=True)
     trig = _trig_part(phi, degree)
     k = np.abs(m)[None, :]
     dtrig = np.where(m[None, :] >= 0, -k * np.sin(k * phi[:, None]), k * np.cos(k * phi[:, None]))

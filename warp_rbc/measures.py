@@ -13,7 +13,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import special
 
-from .geometry import face_normals_areas, signed_volume_um3
+from .geometry import face_normals_areas, signed_volume_um3, volume_centroid_um
 
 FIT_DEGREE = 12
 
@@ -32,16 +32,20 @@ def _lm(degree: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ls), np.array(ms)
 
 
-def _legendre_part(theta: np.ndarray, degree: int) -> np.ndarray:
-    """(N, K): the θ factor of each real SH, Y_l^|m|(θ, 0)·(√2 (−1)^m for m ≠ 0)
-    (normalized associated Legendre functions of scipy.special, Condon–Shortley phase)."""
+def legendre_factors(theta: np.ndarray, degree: int, derivative: bool = False):
+    """(N, K): the θ factor of each real SH, Y_l^|m|(θ, 0)·(√2 (−1)^m for m ≠ 0) (normalized
+    associated Legendre functions of scipy.special, Condon–Shortley phase); with ``derivative``
+    also its θ derivative, as a pair. The one normalisation of the package's real SH."""
     l, m = _lm(degree)
     # (scipy 1.17 returns unnormalized values at exactly z = ±1: stay a hair inside)
     z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
-    p = special.assoc_legendre_p_all(degree, degree, z, norm=True)[0]  # (L+1, 2L+1, N)
-    y = p[l, np.abs(m), :].T / np.sqrt(2.0 * np.pi)
+    p = special.assoc_legendre_p_all(degree, degree, z, norm=True, diff_n=1 if derivative else 0)
     scale = np.where(m == 0, 1.0, np.sqrt(2.0) * (-1.0) ** np.abs(m))
-    return y * scale[None, :]
+    y = p[0][l, np.abs(m), :].T / np.sqrt(2.0 * np.pi) * scale[None, :]
+    if not derivative:
+        return y
+    sin_t = np.sqrt(1.0 - z * z)
+    return y, -(p[1][l, np.abs(m), :].T * sin_t[:, None]) / np.sqrt(2.0 * np.pi) * scale[None, :]
 
 
 def _trig_part(phi: np.ndarray, degree: int) -> np.ndarray:
@@ -55,7 +59,7 @@ def _trig_part(phi: np.ndarray, degree: int) -> np.ndarray:
 
 def real_sph_harm(theta: np.ndarray, phi: np.ndarray, degree: int) -> np.ndarray:
     """(N, (degree+1)²) orthonormal real spherical harmonics at polar angle θ, azimuth φ."""
-    return _legendre_part(theta, degree) * _trig_part(phi, degree)
+    return legendre_factors(theta, degree) * _trig_part(phi, degree)
 
 
 def fit_radius_sh(vertices_um: np.ndarray, degree: int = FIT_DEGREE, center_um=None):
@@ -82,7 +86,7 @@ def fit_radius_sh(vertices_um: np.ndarray, degree: int = FIT_DEGREE, center_um=N
 def _grid(degree: int, n_theta: int, n_phi: int):
     theta = np.linspace(0.0, np.pi, n_theta)
     phi = np.linspace(-np.pi, np.pi, n_phi, endpoint=False)
-    lp = _legendre_part(theta, degree)           # (nθ, K)
+    lp = legendre_factors(theta, degree)         # (nθ, K)
     tp = _trig_part(phi, degree)                 # (nφ, K)
     _, m = _lm(degree)
     onehot = (m[:, None] == np.arange(-degree, degree + 1)[None, :]).astype(float)  # (K, 2L+1)
@@ -143,8 +147,6 @@ SMOOTH_MAX_RADIUS_RATIO = 2.0
 def smooth_fit_applies(vertices_um: np.ndarray, faces: np.ndarray) -> bool:
     """True when the spherical-harmonic extents are valid for this shape (the rule above); False
     for the biconcave cell (radius ratio ≈ 10) or any surface a ray from the centroid crosses twice."""
-    from .geometry import face_normals_areas, volume_centroid_um
-
     v = np.asarray(vertices_um, dtype=np.float64)
     c = volume_centroid_um(v, faces)
     n, _ = face_normals_areas(v, faces)
