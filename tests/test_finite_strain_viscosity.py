@@ -137,10 +137,10 @@ QUICK = {"cell.mesh_level": 3, "trap.rays_per_beam": 2000, "output.usd": False, 
 
 def small_strain_run(law: str, tau_s: float):
     """scenes/relaxation.toml at 3 mW (a 0.1 % stretch), no fluid drag, light off
-    after 2τ, 5τ of recovery, rows every two steps."""
+    after 2τ, 5τ of recovery, a row every 5 steps (τ/5)."""
     over = {**QUICK, "membrane.model": law, "membrane.viscosity_pN_s_per_um": tau_s * MU_UN_PER_M,
             "medium.viscosity_mPa_s": 0.0, "cell.viscosity_mPa_s": 0.0, "trap.power_mW": 3.0,
-            "solver.retrace_every": 2, "output.frame_every": 2, "solver.duration_s": 7 * tau_s}
+            "solver.retrace_every": 5, "output.frame_every": 5, "solver.duration_s": 7 * tau_s}
     if law == "springs":
         over["membrane.area_modulus_uN_per_m"] = 6.0
     scene = load_scene("scenes/relaxation.toml", over)
@@ -177,8 +177,7 @@ def test_the_linear_membrane_relaxation_scene_recovers_with_tau_plus_the_drag_co
     # the viscous operator, (τK₀ + Γ)v = −K₀x, so the released displacement u_c decays at first
     # order with τ + u_cᵀΓu_c/u_cᵀK₀u_c (its Rayleigh quotient, docs/physics.md §9.2) — Γ from the
     # drag formula 3ηA_i/(2R) (the cytosol's translation part removed), K₀ by finite differences
-    over = {**QUICK, "membrane.model": "linear", "solver.retrace_every": 2, "output.frame_every": 2,
-            "solver.duration_s": 2.0}
+    over = {**QUICK, "membrane.model": "linear", "output.frame_every": 5, "solver.duration_s": 1.7}
     scene = load_scene("scenes/relaxation.toml", over)
     sim = Simulation(scene)
     result = sim.run(quiet=True)

@@ -46,8 +46,10 @@ from .volume import VolumeConstraint
 
 #: time steps per retardation time τ when dt is "auto": the θ = ½ step gives a mode of rate 1/τ
 #: the factor (1 − dt/2τ)/(1 + dt/2τ) per step, e^(−dt/τ) to (dt/τ)³/12 — the apparent τ is
-#: (dt/τ)²/12 = 0.08 % long at dt = τ/10
-STEPS_PER_RETARDATION = 10
+#: (dt/τ)²/12 = 0.013 % long at dt = τ/25; the light and the loads that are not mirrored stay
+#: explicit (a dead load between retraces), and τ/25 keeps a creep under light monotone
+#: (tests/test_viscous.py, a step in the traps' separation) where τ/10 overshoots
+STEPS_PER_RETARDATION = 25
 #: the same for a floating cell (``constraints.mode = "trap"``): its translation in the trap
 #: relaxes in γ/k_trap ≈ 2–10 ms (dual trap, 1 mPa·s), faster than τ/10, and each retrace is a
 #: Newton step on the position that needs the shape to change little in between
