@@ -33,8 +33,10 @@ def test_shipped_scene_runs_as_is(tmp_path, name):
     summary = json.loads((out / "summary.json").read_text())
     assert all(k in summary for k in SUMMARY_KEYS)
     duration = summary["scene"]["solver"]["duration_s"]
-    if duration > 0:  # a time-resolved study of a set length
-        assert summary["sim_time_s"] == pytest.approx(duration, abs=summary["dt_s"])
+    if duration > 0:  # a time-resolved study of a set length: it runs to its end, or settles after its schedule
+        assert summary["sim_time_s"] <= duration + summary["dt_s"]
+        if not summary["converged"]:
+            assert summary["sim_time_s"] == pytest.approx(duration, abs=summary["dt_s"])
     else:
         assert summary["converged"] is True
     if summary["scene"]["volume"]["mode"] == "conserved":

@@ -202,8 +202,12 @@ def cmd_run(args) -> int:
         fit = s.get("relaxation")
         if fit and "tau_s" in fit:
             taus = ", ".join(f"{t * 1e3:.4g} ± {e * 1e3:.2g} ms" for t, e in zip(fit["tau_s"], fit["tau_err_s"]))
-            print(f"recovery after the light went off: τ = {taus} ({fit['model']}-exponential fit of the major axis "
-                  f"from t = {fit['t0_s']:.4g} s; η_m/μ = {s['retardation_time_s'] * 1e3:.4g} ms)")
+            window = fit.get("window_s")
+            span = f" over {window[0]:.4g}–{window[1]:.4g} s" if window else f" from t = {fit['t0_s']:.4g} s"
+            local = fit.get("local_decay_range_s")
+            decay = f"; local decay time {local[0] * 1e3:.4g}–{local[1] * 1e3:.4g} ms" if local else ""
+            print(f"recovery after the load went: τ = {taus} ({fit['model']}-exponential fit of "
+                  f"{fit.get('column', 'the major axis')}{span}{decay}; η_m/μ = {s['retardation_time_s'] * 1e3:.4g} ms)")
         elif fit:
             print(f"recovery fit: {fit['error']}")
         if s.get("trap"):

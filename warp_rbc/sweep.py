@@ -72,7 +72,11 @@ def plan(scene_path, param: str, values, modes, out_dir, base_overrides=None, de
 
 SCALAR_KEYS = ("major_axis_um", "minor_axis_um", "z_extent_um", "initial_diameter_um", "deformation_percent",
                "volume_um3", "volume_change_rel", "area_change_rel", "untraced_power_fraction", "converged",
-               "steps", "retraces", "sim_time_s", "wall_time_s", "mesh_vertices", "rays_per_beam")
+               "steps", "retraces", "sim_time_s", "wall_time_s", "mesh_vertices", "rays_per_beam",
+               "retardation_time_s")
+#: after SCALAR_KEYS: the recovery fit of a run whose light (or load) went off — its τ (s) and the
+#: history column it fitted — so a sweep over the membrane viscosity gives the τ-against-η table
+RECOVERY_KEYS = ("relaxation_tau_s", "relaxation_column")
 
 
 def run_sweep(tasks: list[SweepTask], param: str, out_dir, runner: Callable = None, title: str = "") -> list[dict]:
@@ -80,9 +84,12 @@ def run_sweep(tasks: list[SweepTask], param: str, out_dir, runner: Callable = No
     ``sweep.csv`` (one row per run, the summary's scalar keys) and ``sweep.png``."""
     runner = runner or (lambda fn, items: [fn(t) for t in items])
     summaries = runner(run_task, tasks)
-    rows, header = [], ["mode", param, *SCALAR_KEYS]
+    rows, header = [], ["mode", param, *SCALAR_KEYS, *RECOVERY_KEYS]
     for task, summary in zip(tasks, summaries):
-        rows.append([summary.get("mode"), task.overrides[param], *[summary.get(k) for k in SCALAR_KEYS]])
+        fit = summary.get("relaxation") or {}
+        tau = fit.get("tau_s")
+        rows.append([summary.get("mode"), task.overrides[param], *[summary.get(k) for k in SCALAR_KEYS],
+                     tau[0] if isinstance(tau, list | tuple) and tau else None, fit.get("column")])
     out = Path(out_dir)
     atomic_write_csv(out / "sweep.csv", header, rows)
     from .figures import sweep_figure

@@ -56,6 +56,9 @@ from .io import atomic_write
 from .scene import plain_data
 
 COLORMAP = "viridis"
+#: entries of the colour table (matplotlib's viridis has 256, up to 0.021 apart: tractions within
+#: a hair of each other on either side of an entry would jump by a step)
+COLORMAP_ENTRIES = 4096
 FOCUS_RADIUS_UM = 0.25
 AXIS_HALF_LENGTH_UM = 10.0
 AXIS_WIDTH_UM = 0.05
@@ -122,7 +125,7 @@ def traction_colors(traction_Pa: np.ndarray, lo: float, hi: float) -> np.ndarray
     else:
         u = np.full_like(t, 0.5)
     u = np.nan_to_num(u, nan=0.5)
-    rgb = colormaps[COLORMAP](u)[:, :3]
+    rgb = colormaps[COLORMAP].resampled(COLORMAP_ENTRIES)(u)[:, :3]
     return _srgb_to_linear(rgb).astype(np.float32)
 
 

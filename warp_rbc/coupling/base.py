@@ -165,7 +165,7 @@ class Stepper:
         last eigenvector); lower the step when the limit leaves less than REESTIMATE_MARGIN over
         it. Explicit solvers only (the implicit viscous step measures its own)."""
         solver = self.solver
-        if not hasattr(solver, "limit_of"):
+        if not hasattr(solver, "limit_of") or getattr(solver, "measures_own_limit", False):
             return
         if self._estimate_x is None:
             self._estimate_x = x
