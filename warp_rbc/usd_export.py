@@ -56,8 +56,8 @@ from .io import atomic_write
 from .scene import plain_data
 
 COLORMAP = "viridis"
-#: entries of the colour table (matplotlib's viridis has 256, up to 0.021 apart: tractions within
-#: a hair of each other on either side of an entry would jump by a step)
+#: entries of the colour table, linearly interpolated between matplotlib's 256 viridis colours
+#: (up to 0.021 apart: tractions a hair apart on either side of one would jump by a step)
 COLORMAP_ENTRIES = 4096
 FOCUS_RADIUS_UM = 0.25
 AXIS_HALF_LENGTH_UM = 10.0
@@ -118,6 +118,7 @@ def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
 def traction_colors(traction_Pa: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """(V, 3) float32 linear RGB of :data:`COLORMAP` over [lo, hi] (a flat range maps to its middle)."""
     from matplotlib import colormaps
+    from matplotlib.colors import LinearSegmentedColormap
 
     t = np.asarray(traction_Pa, dtype=np.float64)
     if hi > lo:
@@ -125,7 +126,8 @@ def traction_colors(traction_Pa: np.ndarray, lo: float, hi: float) -> np.ndarray
     else:
         u = np.full_like(t, 0.5)
     u = np.nan_to_num(u, nan=0.5)
-    rgb = colormaps[COLORMAP].resampled(COLORMAP_ENTRIES)(u)[:, :3]
+    table = LinearSegmentedColormap.from_list(COLORMAP, colormaps[COLORMAP].colors, N=COLORMAP_ENTRIES)
+    rgb = table(u)[:, :3]
     return _srgb_to_linear(rgb).astype(np.float32)
 
 
