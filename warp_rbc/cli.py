@@ -239,9 +239,12 @@ def cmd_sweep(args) -> int:
                              "comma-separated numbers")
     from .io import OutputFolder
 
-    if args.param.split(".", 1)[0] in CONTINUED_TABLES and len(modes) == 1:
-        return _sweep_by_continuation(args, path, overrides, values, modes[0], out)
     from .executors import make_runner
+
+    if args.param.split(".", 1)[0] in CONTINUED_TABLES and len(modes) == 1:
+        with make_runner(args.executor):  # the option is checked like any other, though a ramp runs in order
+            pass
+        return _sweep_by_continuation(args, path, overrides, values, modes[0], out)
 
     with make_runner(args.executor) as runner, OutputFolder(out, "sweep", fresh=False):
         summaries = run_sweep(tasks, args.param, out, runner=runner, title=scene.title)
@@ -255,9 +258,10 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-#: a sweep over a key of these tables (a load, the trap, a beam) and one mode is a continuation:
-#: each point starts from the previous equilibrium, a jump too large is sub-stepped
-CONTINUED_TABLES = ("loads", "trap", "beams")
+#: a sweep over a load's key in one mode is a continuation: each point starts from the previous
+#: equilibrium, a jump too large is sub-stepped (a sweep over the trap stays the paper's Fig. 7
+#: study: independent runs, in parallel with --executor, and its plot)
+CONTINUED_TABLES = ("loads",)
 
 
 def _sweep_by_continuation(args, path: Path, overrides: dict, values: list, mode: str, out: Path) -> int:
