@@ -17,12 +17,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import warp as wp
 
 from .errors import SceneError
-from .kernels import loads as K
-from .launches import launch_cmd
-from .loads import _ScaledLoad
+from .loads import VertexForceLoad
 
 
 def unit_axis(axis) -> np.ndarray:
@@ -40,7 +37,7 @@ def contact_patches(rest_vertices_um: np.ndarray, axis, contact_diameter_um: flo
                  for j in (int(np.argmin(s)), int(np.argmax(s))))
 
 
-class BeadsTerm(_ScaledLoad):
+class BeadsTerm(VertexForceLoad):
     name = "load-beads"
 
     @classmethod
@@ -69,15 +66,6 @@ class BeadsTerm(_ScaledLoad):
     def vertex_force_pN(self) -> np.ndarray:
         """(V, 3) f_i = ±scale·F a A_i/Σ_patch A (pN)."""
         return self.scale * self.force_each_pN * self.unit_force
-
-    def _record(self, state):
-        m = self.model
-        forces = wp.array(self.vertex_force_pN().astype(m.np_dtype), dtype=m.vec3, device=m.device)
-        return [launch_cmd(K.add_forces, m.n_vertices, [forces, state.f], m.device)]
-
-    def energy(self, state) -> float:
-        """W = −Σ f_i·x_i (pN·µm)."""
-        return -float(np.sum(self.vertex_force_pN() * state.vertices_um()))
 
     def describe(self):
         return {"name": self.name, "force_pN": self.force_each_pN * self.scale, "axis": self.axis.tolist(),

@@ -9,14 +9,11 @@ it takes (docs/architecture.md, "Adding a term")."""
 from __future__ import annotations
 
 import numpy as np
-import warp as wp
 
-from .kernels import loads as K
-from .launches import launch_cmd
-from .loads import _ScaledLoad
+from .loads import VertexForceLoad
 
 
-class BodyForceTerm(_ScaledLoad):
+class BodyForceTerm(VertexForceLoad):
     name = "load-body"
 
     @classmethod
@@ -28,15 +25,6 @@ class BodyForceTerm(_ScaledLoad):
         """(V, 3) f_i = scale · F m_i/M (pN)."""
         share = self.model.mass / self.model.mass.sum()
         return self.scale * share[:, None] * np.asarray(self.spec.force_pN, dtype=np.float64)[None, :]
-
-    def _record(self, state):
-        m = self.model
-        forces = wp.array(self.vertex_force_pN().astype(m.np_dtype), dtype=m.vec3, device=m.device)
-        return [launch_cmd(K.add_forces, m.n_vertices, [forces, state.f], m.device)]
-
-    def energy(self, state) -> float:
-        """W = −Σ f_i·x_i (pN·µm)."""
-        return -float(np.sum(self.vertex_force_pN() * state.vertices_um()))
 
     def describe(self):
         return {"name": self.name, "force_pN": list(self.spec.force_pN), "distribution": "by lumped mass"}

@@ -40,6 +40,23 @@ class _ScaledLoad(Term):
             self.invalidate()
 
 
+class VertexForceLoad(_ScaledLoad):
+    """A load given as fixed vertex forces, ``vertex_force_pN()`` (V, 3) pN (scaled by the Control):
+    added every step, with the energy W = −Σ f_i·x_i of a constant force field as its twin."""
+
+    def vertex_force_pN(self) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _record(self, state):
+        m = self.model
+        forces = wp.array(self.vertex_force_pN().astype(m.np_dtype), dtype=m.vec3, device=m.device)
+        return [launch_cmd(K.add_forces, m.n_vertices, [forces, state.f], m.device)]
+
+    def energy(self, state) -> float:
+        """W = −Σ f_i·x_i (pN·µm)."""
+        return -float(np.sum(self.vertex_force_pN() * state.vertices_um()))
+
+
 class TractionLoadTerm(_ScaledLoad):
     @classmethod
     def from_spec(cls, model: Model, spec: LoadSpec, index: int = 0, source: str = "<scene>"):
