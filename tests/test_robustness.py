@@ -25,11 +25,13 @@ import pytest
 from warp_rbc.cli import main
 from warp_rbc.io import CHECKPOINT_LINK, LOCK_NAME, TEMP_MARK
 
+# a run that never converges (tolerances 1e-30) and is slow enough that its stall detection
+# (10 000 steps without progress, warp_rbc/coupling/base.py) ends it long after the signals here
 SCENE = """title = "robustness"
 [cell]
-mesh_level = 2
+mesh_level = 3
 [trap]
-rays_per_beam = 500
+rays_per_beam = 2000
 [solver]
 max_steps = 100000000
 force_tolerance = 1e-30

@@ -206,7 +206,8 @@ def cmd_run(args) -> int:
             span = f" over {window[0]:.4g}–{window[1]:.4g} s" if window else f" from t = {fit['t0_s']:.4g} s"
             local = fit.get("local_decay_range_s")
             decay = f"; local decay time {local[0] * 1e3:.4g}–{local[1] * 1e3:.4g} ms" if local else ""
-            print(f"recovery after the load went: τ = {taus} ({fit['model']}-exponential fit of "
+            went = "the light went off" if scene.beams else "the load was released"
+            print(f"recovery after {went}: τ = {taus} ({fit['model']}-exponential fit of "
                   f"{fit.get('column', 'the major axis')}{span}{decay}; η_m/μ = {s['retardation_time_s'] * 1e3:.4g} ms)")
         elif fit:
             print(f"recovery fit: {fit['error']}")
