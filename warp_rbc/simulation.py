@@ -18,11 +18,12 @@ from .control import Control
 from .coupling import Stepper, coupling_class
 from .errors import InstabilityError
 from .io import OutputFolder, write_resolved_scene
-from .launches import counting_launches, launches_by_term
+from .launches import counting_launches
 from .model import Model
 from .optical_term import OpticalTerm
-from .recorder import TRACTION_SMOOTHING_RADIUS_UM, Recorder, smoothed_traction_Pa
+from .recorder import Recorder
 from .scene import Scene, check_scene
+from .summary import run_summary
 from .term import Term
 
 
@@ -185,7 +186,7 @@ class Simulation:
                                                   f"{self.state.step} steps, {self.retraces} retraces, "
                                                   f"residual {info.residual:.3e}"
                                                   + ("" if info.converged else f" ({reason})"))
-            summary = self._summary(rest, final_ext, x, info, time.perf_counter() - t0, energy, __version__)
+            summary = run_summary(self, rest, final_ext, x, info, time.perf_counter() - t0, energy, __version__)
             hist = rec.arrays()
             self.coupling.finish(summary, hist, out)
             summary.update(rec.bookkeeping())
@@ -204,53 +205,3 @@ class Simulation:
                                       + (f", t = {self.state.time_s:.4g} s" if self.physical_time else ""),
                                 beams=self.control.beams)
             return RunResult(summary=summary, history=hist)
-
-    def _summary(self, rest: dict, ext: dict, x: np.ndarray, info, wall: float, energy: float, version: str) -> dict:
-        """summary.json: the shape, the light, the run's bookkeeping (README, "Outputs"), and the
-        coupling's own keys."""
-        scene, model, solver = self.scene, self.model, self.solver
-        vol = measures.volume_um3(x, model.faces)
-        area = measures.area_um2(x, model.faces)
-        d0 = rest["major_axis_um"]
-        optical = self.optics.last if self.optics is not None else None
-        out = {
-            "major_axis_um": ext["major_axis_um"], "minor_axis_um": ext["minor_axis_um"],
-            "z_extent_um": ext["z_extent_um"],
-            "major_axis_vertices_um": ext["major_axis_vertices_um"],
-            "minor_axis_vertices_um": ext["minor_axis_vertices_um"],
-            "z_extent_vertices_um": ext["z_extent_vertices_um"],
-            "extent_measure": ext["extent_measure"],
-            "axial_diameter_um": ext["axial_diameter_um"], "transverse_diameter_um": ext["transverse_diameter_um"],
-            "pull_axis": list(self.pull_axis),
-            "initial_diameter_um": d0, "deformation_percent": 100.0 * (ext["major_axis_um"] / d0 - 1.0),
-            "volume_um3": vol, "volume_change_rel": vol / model.volume0_um3 - 1.0,
-            "area_change_rel": area / model.area0_um2 - 1.0,
-            "pressure_Pa": self.stepper.pressure_Pa(self.state),
-            "net_optical_force_pN": optical.net_force_pN if optical else [0.0, 0.0, 0.0],
-            "net_optical_torque_pN_um": optical.net_torque_pN_um if optical else [0.0, 0.0, 0.0],
-            "untraced_power_fraction": optical.untraced_power_fraction if optical else 0.0,
-            "peak_traction_Pa": float(smoothed_traction_Pa(x, model.faces, optical.vertex_traction_Pa).max())
-            if optical else 0.0,
-            "traction_smoothing_radius_um": TRACTION_SMOOTHING_RADIUS_UM,
-            "peak_vertex_traction_Pa": float(optical.vertex_traction_Pa.max()) if optical else 0.0,
-            "mode": self.mode, "converged": bool(info.converged), "steps": int(self.state.step),
-            "partial": False, "stopped": getattr(info, "reason", "") or ("converged" if info.converged else "stopped"),
-            "retraces": self.retraces, "iterations": None,
-            "residual": info.residual, "shape_change": info.shape_change,
-            "optics_wall_time_s": self.optics.trace_time_s if self.optics else 0.0,
-            "analytic_degree": None, "analytic_degree_converged": None,
-            "sim_time_s": self.state.time_s if self.physical_time else None,
-            "wall_time_s": wall, "mesh_vertices": model.n_vertices, "mesh_faces": model.n_faces,
-            "rays_per_beam": max((b.rays for b in scene.beams), default=0),
-            "integrator": solver.name if solver else None,
-            "dt_s": solver.dt0_s if solver else None, "dt_limit_s": solver.limit_s if solver else None,
-            "elastic_energy_pN_um": energy, "fit_rms_um": ext["fit_rms_um"],
-            "precision": model.precision, "terms": [t.name for t in self.all_terms] + [c.name for c in self.constraints],
-            "launches": launches_by_term(self.launches), "kernel_launches": dict(self.launches),
-            "retardation_time_s": getattr(solver, "tau_s", None),
-            "trap": None,
-            "term_details": [t.describe() for t in self.all_terms] + [c.describe() for c in self.constraints],
-            "warp_rbc_version": version, "scene": scene.to_dict(),
-        }
-        out.update(self.coupling.summary())
-        return out
