@@ -29,9 +29,9 @@ from warp_rbc.io import CHECKPOINT_LINK, LOCK_NAME, TEMP_MARK
 # (10 000 steps without progress, warp_rbc/coupling/base.py) ends it long after the signals here
 SCENE = """title = "robustness"
 [cell]
-mesh_level = 3
+mesh_level = {level}
 [trap]
-rays_per_beam = 2000
+rays_per_beam = {rays}
 [solver]
 max_steps = 100000000
 force_tolerance = 1e-30
@@ -42,6 +42,10 @@ usd = true
 frame_every = 100
 checkpoint_every = 1
 """
+
+
+SLOWLY = SCENE.replace("{level}", "4").replace("{rays}", "5000")  # the signal tests' run
+SMALL_SCENE = SCENE.replace("{level}", "2").replace("{rays}", "500")
 
 
 def start(scene: Path, out: Path, **kw) -> subprocess.Popen:
@@ -69,11 +73,11 @@ def wait_for(path: Path, proc: subprocess.Popen, timeout_s: float = 60.0) -> Non
 
 def stop(proc: subprocess.Popen, how) -> int:
     """Send ``how`` and wait for the exit status. Known defect (README, "Known limits"): about one
-    SIGINT in eight is not acted on here (the run goes on), so a SIGINT not answered within 8 s
+    SIGINT in eight is not acted on here (the run goes on), so a SIGINT not answered within 5 s
     is sent once more — what is tested is what an interrupt leaves behind."""
     proc.send_signal(how)
     try:
-        return proc.wait(timeout=8)
+        return proc.wait(timeout=5)
     except subprocess.TimeoutExpired:
         if how != signal.SIGINT:
             raise
@@ -105,7 +109,7 @@ def agreeing_files(out: Path) -> dict:
 @pytest.mark.parametrize("n", [4, pytest.param(12, marks=pytest.mark.slow)])
 def test_kill_and_interrupt_at_random_moments_leave_agreeing_files(tmp_path, n):
     scene = tmp_path / "s.toml"
-    scene.write_text(SCENE.format(plots="false"))
+    scene.write_text(SLOWLY.format(plots="false"))
     out = tmp_path / "out"
     rng = random.Random(20100510 + n)
     outcomes = []
@@ -132,7 +136,7 @@ def test_kill_and_interrupt_at_random_moments_leave_agreeing_files(tmp_path, n):
         outcomes.append((how, summary["steps"]))
     assert len({steps for _, steps in outcomes}) > 1  # the moments were different ones
     # the next run into the folder sweeps what a killed one left, and ends cleanly
-    scene.write_text(SCENE.format(plots="false").replace("max_steps = 100000000", "max_steps = 200"))
+    scene.write_text(SLOWLY.format(plots="false").replace("max_steps = 100000000", "max_steps = 200"))
     assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["cell.usdc", "history.csv", "scene.toml", "summary.json"]
     assert agreeing_files(out)["partial"] is False
@@ -140,7 +144,7 @@ def test_kill_and_interrupt_at_random_moments_leave_agreeing_files(tmp_path, n):
 
 def test_a_second_live_run_into_the_folder_is_refused(tmp_path, capsys):
     scene = tmp_path / "s.toml"
-    scene.write_text(SCENE.format(plots="true"))
+    scene.write_text(SLOWLY.format(plots="true"))
     out = tmp_path / "out"
     first = start(scene, out)
     try:
@@ -160,7 +164,7 @@ def test_a_second_live_run_into_the_folder_is_refused(tmp_path, capsys):
     # a later run replaces the earlier run's outputs: no history.png of a run without plots
     (out / "history.png").write_bytes(b"from the first run")
     (out / "notes.txt").write_text("the user's own file")
-    scene.write_text(SCENE.format(plots="false").replace("max_steps = 100000000", "max_steps = 100"))
+    scene.write_text(SLOWLY.format(plots="false").replace("max_steps = 100000000", "max_steps = 100"))
     assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["cell.usdc", "history.csv", "notes.txt", "scene.toml",
                                                      "summary.json"]
@@ -176,7 +180,7 @@ sys.exit(main(["run", {scene!r}, "--out", {out!r}, "--quiet"]))
 
 def test_a_full_disk_ends_with_one_line_and_agreeing_files(tmp_path):
     scene = tmp_path / "s.toml"
-    scene.write_text(SCENE.format(plots="false").replace("max_steps = 100000000", "max_steps = 20000"))
+    scene.write_text(SMALL_SCENE.format(plots="false").replace("max_steps = 100000000", "max_steps = 20000"))
     out = tmp_path / "out"
     limit = 60_000  # bytes per file: the USD stage outgrows it after a few frames, the CSV does not
     proc = subprocess.run([sys.executable, "-c", CHILD.format(limit=limit, scene=str(scene), out=str(out))],
@@ -248,7 +252,7 @@ def test_an_instability_leaves_a_partial_summary_that_agrees(tmp_path, monkeypat
 
     monkeypatch.setattr(Stepper, "check_health", failing)
     scene = tmp_path / "s.toml"
-    scene.write_text(SCENE.format(plots="false").replace("frame_every = 100", "frame_every = 20"))
+    scene.write_text(SMALL_SCENE.format(plots="false").replace("frame_every = 100", "frame_every = 20"))
     out = tmp_path / "out"
     assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 3
     err = capsys.readouterr().err.strip().splitlines()
