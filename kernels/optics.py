@@ -1,4 +1,4 @@
-"""Ray-optics radiation stress on a closed triangle mesh (PHYSICS.md §4).
+"""Ray-optics radiation stress on a closed triangle mesh (docs/physics.md §4).
 
 One thread per ray. Each ray is followed depth-first through interface events: at each hit the
 Fresnel coefficients for the ray's polarization split it into a reflected and a transmitted

@@ -1,4 +1,4 @@
-"""Focused Gaussian beams as bundles of rays (geometric optics, PHYSICS.md §3).
+"""Focused Gaussian beams as bundles of rays (geometric optics, docs/physics.md §3).
 
 A beam's back aperture (radius R) is sampled on a deterministic polar grid of equal-area cells
 (rings × azimuths, optionally jittered with a seed); aperture radius r maps to the convergence
@@ -60,7 +60,7 @@ def aperture_grid(n_rays: int, jitter: bool = False, seed: int = 0) -> tuple[np.
 
 
 def convergence_angle(s: np.ndarray, NA: float, n_medium: float, mapping: str) -> np.ndarray:
-    """θ (rad) of the ray leaving aperture radius s = r/R (PHYSICS.md §3)."""
+    """θ (rad) of the ray leaving aperture radius s = r/R (docs/physics.md §3)."""
     theta_max = np.arcsin(NA / n_medium)
     if mapping == "sine":
         return np.arcsin(s * NA / n_medium)

@@ -1,5 +1,5 @@
 """Fitting scene parameters (Eh, ρ, …) to a measured curve of major axis against beam separation,
-as the paper fits Eh and ρ to its Fig. 7 data (PHYSICS.md §2).
+as the paper fits Eh and ρ to its Fig. 7 data (docs/physics.md §2).
 
 Data: a CSV with columns ``separation_um, major_axis_um[, std_um]`` (µm; lines starting with ``#``
 are comments). Model: one simulation per distinct separation (``trap.separation_um``), the scene's

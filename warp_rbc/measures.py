@@ -1,9 +1,9 @@
 """Measures of a cell shape: smooth-fit extents, volume, area, residual, modal amplitudes.
 
-Single vertices carry mesh artifacts (PHYSICS.md §8), so extents are read from a smooth fit: real
+Single vertices carry mesh artifacts (docs/physics.md §8), so extents are read from a smooth fit: real
 spherical harmonics of r(θ, φ) about the centroid, to degree 12, by least squares; the extents
 along x, y, z of the fitted surface are found on a 0.5° θ–φ grid with a parabolic refinement of
-each extremum (DESIGN.md, summary keys).
+each extremum (docs/physics.md §11, summary keys).
 """
 
 from __future__ import annotations
@@ -216,7 +216,7 @@ def legendre_amplitudes(rest_um: np.ndarray, current_um: np.ndarray, axis=(0.0, 
                         center_um=(0.0, 0.0, 0.0)) -> np.ndarray:
     """Least-squares amplitudes a_n (µm), n = 0..degree, of the radial displacement
     w = (x − X)·X̂ at the material points, w(θ) ≈ Σ a_n P_n(cos θ), θ the rest angle about ``axis``
-    (the modal comparison of PHYSICS.md §8)."""
+    (the modal comparison of docs/physics.md §8)."""
     X = np.asarray(rest_um, dtype=np.float64) - np.asarray(center_um)
     x = np.asarray(current_um, dtype=np.float64) - np.asarray(center_um)
     n_hat = X / np.linalg.norm(X, axis=1)[:, None]

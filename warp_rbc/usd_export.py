@@ -1,6 +1,6 @@
 """USD animation of a run: one stage, ``cell.usdc``, written atomically at every checkpoint.
 
-Layout (DESIGN.md "USD output")::
+Layout (README, "Command line"; docs/architecture.md)::
 
     /World                      Xform, the default prim
     /World/Cell                 Mesh: topology once; points, normals, extent,
