@@ -1,4 +1,4 @@
-"""``warp-rbc forces``: the files and keys of DESIGN.md, written as the run computed them."""
+"""``warp-rbc forces``: the files and keys of the README ("Command line"), written as the run computed them."""
 
 import json
 import tomllib

@@ -1,5 +1,5 @@
 """``warp-rbc run`` and ``sweep`` on the shipped scenes: exit status, the summary keys and files
-of DESIGN.md, the USD stage of a run, and a run killed half-way."""
+of the README ("Command line"), the USD stage of a run, and a run killed half-way."""
 
 import json
 import os

@@ -1,4 +1,4 @@
-"""The USD animation export (DESIGN.md "USD output"): stage layout and metadata, the registered
+"""The USD animation export (README, "Command line"; docs/architecture.md): stage layout and metadata, the registered
 validators, exact read-back, atomic checkpoints that survive a killed writer, and bad paths."""
 
 from __future__ import annotations

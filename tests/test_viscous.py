@@ -1,8 +1,8 @@
-"""Time-resolved runs: Kelvin–Voigt membrane viscosity (PHYSICS.md §6), numerical mass, beam
+"""Time-resolved runs: Kelvin–Voigt membrane viscosity (docs/physics.md §6), numerical mass, beam
 schedules and the recovery fit.
 
 References: every mode of a Kelvin–Voigt membrane whose viscous part mirrors the elastic law
-relaxes with the retardation time τ = η_m/μ (PHYSICS.md §6; μ = Eh/(2(1+ν)), §5); Hochmuth,
+relaxes with the retardation time τ = η_m/μ (docs/physics.md §6; μ = Eh/(2(1+ν)), §5); Hochmuth,
 Worthy & Evans 1979 measured t_c = 0.10–0.13 s for η_m ≈ 0.7 pN·s/µm, μ ≈ 6 µN/m; an overdamped
 system does not depend on its (numerical) inertia while m/c ≪ τ; the equilibrium after a step
 in separation is the one the paper's iterative loop finds (it does not depend on the path).
