@@ -170,5 +170,12 @@ class Recorder:
         if self.files is not None:
             self.files.finish()
 
+    def stop(self, stopped: str) -> None:
+        """A run cut short (``stopped`` says why): the progress closed, a last checkpoint that
+        says so, its files made regular."""
+        self.progress.close()
+        self.checkpoint(stopped=stopped)
+        self.finish()
+
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v, dtype=float) for k, v in self.history.items()}

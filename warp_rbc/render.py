@@ -9,15 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
-
-from .io import atomic_write  # noqa: E402
-from .usd_export import COLORMAP  # noqa: E402
+from .figures import matplotlib, plt  # the package's one backend choice (Agg)
+from .io import atomic_write
+from .usd_export import COLORMAP
 
 #: direction the light comes from (unit vector after normalisation) and the ambient share
 LIGHT_DIRECTION = (0.4, -0.6, 0.7)
@@ -134,3 +131,17 @@ def render_animation(path, frames, faces, traction_range_Pa=None, time_codes_per
         return atomic_write(path, write)
     finally:
         plt.close(fig)
+
+
+def run_figures(out, sim, hist: dict, x: np.ndarray, traction_range_Pa=None) -> None:
+    """A finished run's history.png and cell.png (its final shape ``x``, µm, coloured by the last
+    trace's traction over the run's range ``traction_range_Pa``)."""
+    from .figures import history_figure
+
+    history_figure(Path(out) / "history.png", hist)
+    last = sim.optics.last if sim.optics is not None else None
+    render_cell(Path(out) / "cell.png", x, sim.model.faces, last.vertex_traction_Pa if last else None,
+                traction_range_Pa=traction_range_Pa,
+                title=f"{sim.scene.title}: step {sim.state.step}"
+                      + (f", t = {sim.state.time_s:.4g} s" if sim.physical_time else ""),
+                beams=sim.control.beams)

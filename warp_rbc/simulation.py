@@ -154,7 +154,7 @@ class Simulation:
                         "mesh_vertices": model.n_vertices, "mesh_faces": model.n_faces,
                         "initial_diameter_um": rest["major_axis_um"]}
 
-            schedule = getattr(self.coupling, "schedule", None)
+            schedule = self.coupling.schedule
             rec = self._rec = Recorder(scene, model.faces, out, self.physical_time, quiet, __version__,
                                        partial_summary=partial, traction_range_Pa="run",
                                        schedule=schedule.beams if schedule is not None else None,
@@ -164,14 +164,10 @@ class Simulation:
                 try:
                     info = self.coupling.run()
                 except InstabilityError as exc:
-                    rec.progress.close()
-                    rec.checkpoint(stopped=f"instability: {exc}")
-                    rec.finish()
+                    rec.stop(f"instability: {exc}")
                     raise
                 except KeyboardInterrupt:
-                    rec.progress.close()
-                    rec.checkpoint(stopped="interrupted")
-                    rec.finish()
+                    rec.stop("interrupted")
                     raise
                 except OSError:  # an output could not be written: the last checkpoint stays, made regular
                     with contextlib.suppress(OSError):
@@ -181,11 +177,10 @@ class Simulation:
             x = self.state.vertices_um()
             energy = self.stepper.elastic_energy(self.state)
             final_ext = self.record(x, info.residual, energy, force=True) or self.extents(x)
-            reason = getattr(info, "reason", "") or ("converged" if info.converged else "stopped")
             rec.progress.close(None if quiet else f"{'converged' if info.converged else 'not converged'} after "
                                                   f"{self.state.step} steps, {self.retraces} retraces, "
                                                   f"residual {info.residual:.3e}"
-                                                  + ("" if info.converged else f" ({reason})"))
+                                                  + ("" if info.converged else f" ({info.stopped})"))
             summary = run_summary(self, rest, final_ext, x, info, time.perf_counter() - t0, energy, __version__)
             hist = rec.arrays()
             self.coupling.finish(summary, hist, out)
@@ -194,14 +189,7 @@ class Simulation:
                 rec.checkpoint(summary=summary)
                 rec.finish()
                 if scene.output.plots:
-                    from .figures import history_figure
-                    from .render import render_cell
+                    from .render import run_figures
 
-                    history_figure(out / "history.png", hist)
-                    traction = self.optics.last.vertex_traction_Pa if self.optics and self.optics.last else None
-                    render_cell(out / "cell.png", x, model.faces, traction,
-                                traction_range_Pa=rec.usd.traction_range_Pa if rec.usd is not None else None,
-                                title=f"{scene.title}: step {self.state.step}"
-                                      + (f", t = {self.state.time_s:.4g} s" if self.physical_time else ""),
-                                beams=self.control.beams)
+                    run_figures(out, self, hist, x, rec.usd.traction_range_Pa if rec.usd is not None else None)
             return RunResult(summary=summary, history=hist)

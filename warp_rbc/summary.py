@@ -40,7 +40,7 @@ def run_summary(sim, rest: dict, ext: dict, x: np.ndarray, info, wall: float, en
         "traction_smoothing_radius_um": TRACTION_SMOOTHING_RADIUS_UM,
         "peak_vertex_traction_Pa": float(optical.vertex_traction_Pa.max()) if optical else 0.0,
         "mode": sim.mode, "converged": bool(info.converged), "steps": int(sim.state.step),
-        "partial": False, "stopped": getattr(info, "reason", "") or ("converged" if info.converged else "stopped"),
+        "partial": False, "stopped": info.stopped,
         "retraces": sim.retraces, "iterations": None,
         "residual": info.residual, "shape_change": info.shape_change,
         "optics_wall_time_s": sim.optics.trace_time_s if sim.optics else 0.0,

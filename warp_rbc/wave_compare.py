@@ -120,10 +120,7 @@ def comparison_table(result: dict) -> list[str]:
 
 def write_comparison_figure(result: dict, path: str | Path, title: str = "") -> Path:
     """Three panels: traction profile in the x–z plane, net force, analytic x–z outlines."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .figures import plt
 
     prof = result["profile"]
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.6))

@@ -57,6 +57,11 @@ class RelaxInfo:
     #: why it stopped: "converged", "stalled: …", "solver.max_steps …", "solver.duration_s …", …
     reason: str = ""
 
+    @property
+    def stopped(self) -> str:
+        """The reason, or "converged" / "stopped" when none was given."""
+        return self.reason or ("converged" if self.converged else "stopped")
+
 
 class Stepper:
     """The step and the relax loop over a model's terms, constraints and solver; ``control``
