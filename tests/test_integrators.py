@@ -148,3 +148,11 @@ def test_integrators_reach_the_same_equilibrium():
     for k, (s, wall) in out.items():
         print(f"{k}: {s['steps']} steps, {wall:.2f} s, z extent {s['z_extent_um']:.6f} µm, "
               f"sim time {s['sim_time_s']}")
+
+
+def test_the_scene_names_the_physical_time_integrators_the_solvers_are():
+    # the loader's list (checked before Warp loads) and the solver classes' own flag agree
+    from warp_rbc.integrate import SOLVERS
+    from warp_rbc.scene import PHYSICAL_INTEGRATORS
+
+    assert set(PHYSICAL_INTEGRATORS) == {name for name, cls in SOLVERS.items() if cls.physical_time}

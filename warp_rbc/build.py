@@ -8,9 +8,10 @@ from __future__ import annotations
 from .bending import BendingTerm
 from .constraints import build_constraints
 from .elastic import build_elastic_terms
-from .integrate import SOLVERS, Solver, StiffnessEstimate, estimate_stiffness, make_solver
+from .integrate import Solver, StiffnessEstimate, estimate_stiffness, make_solver
 from .loads import build_load_terms
 from .model import Model
+from .scene import PHYSICAL_INTEGRATORS
 from .term import Term
 from .viscous import ViscousSolver
 from .volume import build_volume_constraints, build_volume_terms
@@ -34,18 +35,13 @@ def build_constraint_list(model: Model) -> list:
     return build_volume_constraints(model, kinematic) + kinematic
 
 
-def is_physical(integrator: str) -> bool:
-    """True for an integrator whose time is physical (damped, overdamped)."""
-    return SOLVERS[integrator].physical_time
-
-
 def build_solver(model: Model, terms: list, constraints: list, solver_spec, floating: bool = False,
                  source: str = "<scene>") -> tuple[Solver, StiffnessEstimate | None]:
     """The solver of ``[solver]`` over ``terms``: the implicit viscous step when physical time meets
     membrane viscosity or a floating cell, else the explicit integrator, with the stiffness
     estimate its stability limit came from (None for the viscous step, which measures its own)."""
     integrator = solver_spec.integrator
-    if is_physical(integrator) and (model.membrane.viscosity_pN_s_per_um > 0 or floating):
+    if integrator in PHYSICAL_INTEGRATORS and (model.membrane.viscosity_pN_s_per_um > 0 or floating):
         return ViscousSolver(model, terms, constraints, integrator, solver_spec.dt_s, source,
                              mass_scale=solver_spec.mass_scale), None
     estimate = estimate_stiffness(model, terms)
