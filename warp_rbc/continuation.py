@@ -1,6 +1,8 @@
 """Continuation: a ramp of one scene key (a load's force, the trap's separation or power, …) in
 which every point starts from the equilibrium of the point before it (a warm start), as an
-experiment raises its force step by step. A point that does not settle — an InstabilityError
+experiment raises its force step by step; the start is the secant through the last two
+equilibria (the displacement extrapolated linearly in the swept value) and the explicit step is
+estimated on that start, not on the rest shape (:func:`warm_start`). A point that does not settle — an InstabilityError
 after the stepper's own back-offs (warp_rbc.coupling.base.Stepper), or no convergence within the
 step budget — is approached again in halves from the last settled point (automatic
 sub-stepping): the step from it is halved on each failure, up to ``max_halvings`` times, and
@@ -31,6 +33,21 @@ ROW_KEYS = ("converged", "steps", "retraces", "volume_change_rel", "area_change_
 COLUMNS = ("axial_diameter_um", "transverse_diameter_um", *ROW_KEYS, "substeps", "stopped")
 
 
+#: where a point of the ramp starts (run_continuation's ``predictor``)
+PREDICTORS = ("secant", "previous")
+
+
+def secant_start(x_old, v_old, x_prev, v_prev, value) -> np.ndarray | None:
+    """The start (µm) for ``param`` = value: the secant through the last two settled shapes,
+    x_prev + (x_prev − x_old)(value − v_prev)/(v_prev − v_old) — the displacement extrapolated
+    linearly in the swept value, the first-order predictor of a continuation (Allgower & Georg,
+    *Introduction to Numerical Continuation Methods*, 2003, ch. 2); ``x_prev`` when there is no
+    earlier point of the same mesh."""
+    if x_old is None or x_prev is None or np.shape(x_old) != np.shape(x_prev) or v_prev == v_old:
+        return x_prev
+    return x_prev + (x_prev - x_old) * ((value - v_prev) / (v_prev - v_old))
+
+
 def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
@@ -53,6 +70,24 @@ def _scene_maker(scene_or_path, overrides: dict[str, Any] | None):
     return make
 
 
+def warm_start(sim, x_um: np.ndarray) -> None:
+    """Start ``sim`` (not yet run) from the positions ``x_um`` (µm), with its explicit step estimated
+    on that shape rather than on the rest shape: a stretched membrane is stiffer (WLC springs near
+    their contour length), and FIRE's largest step — half the stability limit of the shape it was
+    estimated on — taken from the rest shape sits at 0.6–0.7 of the stretched shape's limit, where
+    the stiffest modes ring and FIRE restarts every ~40 steps, so that the slow modes creep
+    (docs/natural_cell.md, "Speed"). An explicit ``solver.dt_s`` and the implicit viscous step
+    are kept as they are."""
+    from .integrate import estimate_stiffness, make_solver
+
+    sim.state.set_positions(x_um)
+    spec = sim.scene.solver
+    if sim.stiffness is None or spec.dt_s != "auto":
+        return
+    sim.stiffness = estimate_stiffness(sim.model, sim.all_terms, positions_um=x_um)
+    sim.solver = make_solver(sim.model, spec.integrator, spec.dt_s, sim.stiffness, source=sim.scene.source)
+
+
 def solve_point(make, param: str, value, x_prev, device: str = "cpu"):
     """One point: the scene at ``param`` = value (``make``), started from ``x_prev`` (µm; None: the
     rest shape), run to its end: (row, final vertices, faces). Raises InstabilityError."""
@@ -61,7 +96,7 @@ def solve_point(make, param: str, value, x_prev, device: str = "cpu"):
     scene = make(param, value)
     sim = Simulation(scene, device=device)
     if x_prev is not None and np.shape(x_prev) == sim.model.rest_vertices_um.shape:
-        sim.state.set_positions(x_prev)  # a warm start (a key that changes the mesh starts cold)
+        warm_start(sim, x_prev)  # (a key that changes the mesh starts cold)
     t0 = time.perf_counter()
     summary = sim.run(quiet=True).summary
     x = sim.vertices
@@ -73,7 +108,8 @@ def solve_point(make, param: str, value, x_prev, device: str = "cpu"):
 
 
 def run_continuation(scene_path_or_scene, param: str, values, out_dir=None, *, overrides: dict | None = None,
-                     device: str = "cpu", max_halvings: int = 4, on_point: Callable | None = None) -> list[dict]:
+                     device: str = "cpu", max_halvings: int = 4, on_point: Callable | None = None,
+                     predictor: str = "secant") -> list[dict]:
     """Run ``param`` through ``values`` in order, each point warm-started from the last settled
     shape; returns one row (dict) per value and writes ``out_dir/sweep.csv`` and
     ``out_dir/sweep_shapes.npz`` when ``out_dir`` is given. Each point runs without USD and
@@ -84,13 +120,20 @@ def run_continuation(scene_path_or_scene, param: str, values, out_dir=None, *, o
     level, a membrane law) is run as it is, and a point whose mesh differs from the last one
     starts from its own rest shape.
 
+    ``predictor``: where a point starts — ``"secant"`` (default) the displacement extrapolated
+    linearly in ``param`` from the last two settled points of the same mesh (:func:`secant_start`;
+    the last point alone until there are two), ``"previous"`` the last settled shape.
+
     ``on_point(row)`` is called after each point (a progress line)."""
+    if predictor not in PREDICTORS:
+        raise ValueError(f"predictor must be one of {PREDICTORS}, not {predictor!r}")
     make = _scene_maker(scene_path_or_scene, {**QUIET_OUTPUT, **(overrides or {})})
     values = list(values)
     rows: list[dict] = []
     shapes: list[np.ndarray] = []
     faces = None
     x_prev, v_prev = None, None
+    x_old, v_old = None, None  # the settled point before the last (the secant's other end)
 
     for value in values:
         numeric = _is_number(value) and _is_number(v_prev) and not isinstance(value, int)
@@ -98,12 +141,16 @@ def run_continuation(scene_path_or_scene, param: str, values, out_dir=None, *, o
         target, substeps, halvings, row = value, 0, 0, None
         while True:
             try:
-                row, x, faces = solve_point(make, param, target, x_prev, device)
+                start = x_prev
+                if predictor == "secant" and numeric:
+                    start = secant_start(x_old, v_old, x_prev, v_prev, target)
+                row, x, faces = solve_point(make, param, target, start, device)
                 ok = bool(row["converged"])
                 cause = None if ok else "not converged"
             except InstabilityError as exc:
                 ok, cause, row = False, str(exc), None
             if ok:
+                x_old, v_old = (x_prev, v_prev) if np.shape(x_prev) == np.shape(x) else (None, None)
                 x_prev, v_prev = x, target
                 if target == value:
                     break
