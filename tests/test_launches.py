@@ -3,6 +3,7 @@ and never launched. Proved by counting every Warp launch of a run, by kernel fil
 
 import warnings
 
+import numpy as np
 import pytest
 
 from warp_rbc.launches import counting_launches, launches_by_term
@@ -73,3 +74,67 @@ def test_analytic_mode_traces_once_and_integrates_nothing():
     # no solver, no time steps (membrane theory in NumPy): the membrane kernels run only to
     # set up (rest curvature) and report the final shape's elastic energy and pressure
     assert "integrate" not in by_term and max(counts.values()) <= 2, counts
+
+
+# ---- one step replayed as one graph (warp_rbc.launches.capture)
+
+
+def _stepper(tables: dict):
+    scene = scene_from_dict({**QUIET, **tables})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sim = Simulation(scene)
+    if sim.optics is not None:
+        sim.optics.retrace(sim.state.vertices_um())  # a load to move the membrane
+    return sim, sim.stepper
+
+
+def _steps(sim, stepper, use_graphs: bool, n: int):
+    """n steps from the rest shape (the solver reset), counted; the final positions and velocities."""
+    state = sim.model.state()
+    stepper.solver.reset()
+    stepper.use_graphs = use_graphs
+    for c in stepper.constraints:
+        c.refresh(state)
+    with counting_launches() as counts:
+        for _ in range(n):
+            stepper.step(state)
+    return state.x.numpy().copy(), state.v.numpy().copy(), counts
+
+
+SCENES = {
+    "poles, conserved volume, bending, light": base(membrane={"bending_modulus_pN_um": 0.2}, volume={"mode": "conserved"},
+                                                    solver={"mode": "dynamic"}),
+    "free, penalty volume, springs, a load": base(trap=None, membrane={"model": "springs", "bending_modulus_pN_um": 0.1},
+                                                  volume={"mode": "penalty", "bulk_modulus_Pa": 100.0},
+                                                  constraints={"mode": "free"}, solver={"integrator": "damped"})
+    | {"loads": [{"kind": "cos2", "amplitude_Pa": 0.05}]},
+}
+
+
+@pytest.mark.parametrize("name", list(SCENES))
+def test_a_step_replayed_as_one_graph_is_the_step_called_part_by_part(name):
+    """The graph holds the same launches in the same order: the same state bit for bit after 60
+    steps (FIRE restarts and the volume projection included), and the same launch counts."""
+    from warp_rbc.launches import CPU_GRAPHS
+
+    sim, stepper = _stepper(SCENES[name])
+    x1, v1, c1 = _steps(sim, stepper, False, 60)
+    x2, v2, c2 = _steps(sim, stepper, True, 60)
+    assert (stepper._graph(sim.model.state()) is not None) is CPU_GRAPHS
+    assert np.array_equal(x1, x2) and np.array_equal(v1, v2)
+    assert np.abs(x1 - sim.model.rest_vertices_um).max() > 1e-6  # the steps did move the membrane
+    assert c1 == c2 and sum(c1.values()) >= 8 * 60
+
+
+def test_a_term_recorded_anew_is_captured_anew():
+    """After a term forgets its program (an input baked into it changed), the next step captures
+    the new program: the graph never replays stale launches."""
+    sim, stepper = _stepper(SCENES["poles, conserved volume, bending, light"])
+    state = sim.model.state()
+    stepper.step(state)
+    first = stepper._graph(state)
+    sim.optics.invalidate()
+    stepper.step(state)
+    assert stepper._graph(state) is not first or first is None
+    assert stepper._graph(state) is stepper._graph(state)  # and kept while nothing changes

@@ -25,6 +25,10 @@ class Constraint:
         self.model = model
         self._programs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
+    def program(self, state: State, which: str) -> list:
+        """The recorded calls of ``project_force`` (``which = "force"``) or ``project_state`` ("state")."""
+        return self._program(state, which)
+
     def _program(self, state: State, which: str):
         progs = self._programs.setdefault(state, {})
         prog = progs.get(which)

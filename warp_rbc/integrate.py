@@ -141,13 +141,22 @@ class Solver:
     def step(self, state: State, control=None, dt: float | None = None) -> None:
         """One step of nominal ``dt`` (s; the solver's own dt0 when None). A changed dt is taken
         on (the loop's backoff and re-estimates change it); FIRE adapts its step below it."""
+        self.take_dt(dt)
+        for call in self.program(state):
+            call()
+
+    def take_dt(self, dt: float | None) -> None:
+        """Take the nominal step ``dt`` (s) when it differs from the current one (None: keep it)."""
         if dt is not None and dt != self.dt0_s:
             self._set_dt(float(dt))
+
+    def program(self, state: State) -> list:
+        """The recorded calls of one step on ``state`` (device work only: the loop may replay
+        them as one graph after :meth:`take_dt`)."""
         prog = self._programs.get(id(state))
         if prog is None or prog[0] is not state:
             prog = self._programs[id(state)] = (state, self._record(state))
-        for call in prog[1]:
-            call()
+        return prog[1]
 
     def _set_dt(self, dt: float) -> None:
         """Take the nominal step ``dt`` (s) from now on."""

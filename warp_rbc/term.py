@@ -31,11 +31,15 @@ class Term:
         self.model = model
         self._programs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
-    def apply(self, state: State) -> None:
+    def program(self, state: State) -> list[Callable[[], Any]]:
+        """The recorded calls of ``apply`` on ``state`` (recorded on first use)."""
         program = self._programs.get(state)
         if program is None:
             program = self._programs[state] = self._record(state)
-        for call in program:
+        return program
+
+    def apply(self, state: State) -> None:
+        for call in self.program(state):
             call()
 
     def invalidate(self) -> None:

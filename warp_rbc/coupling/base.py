@@ -11,6 +11,7 @@ the residual and the change of the shape, records a history row, and asks the co
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,11 +19,12 @@ import warp as wp
 
 from .. import measures
 from ..errors import InstabilityError
-from ..integrate import AUTO_SAFETY, StiffnessEstimate, largest_eigenvalue
+from ..constraints import Constraint
+from ..integrate import AUTO_SAFETY, Solver, StiffnessEstimate, largest_eigenvalue
 from ..kernels import integrate as KI
-from ..launches import launch
+from ..launches import capture, launch
 from ..model import Model, State
-from ..term import stiffness_times
+from ..term import Term, stiffness_times
 from ..timeline import Schedule
 from ..volume import VolumeConstraint, VolumePenaltyTerm
 
@@ -88,6 +90,10 @@ class Stepper:
         self._estimate_x: np.ndarray | None = None
         self._eigvec: np.ndarray | None = None
         self._scratch: State | None = None
+        #: replay each step as one Warp graph where every part is device work (False: call the
+        #: parts one by one, the same launches)
+        self.use_graphs = True
+        self._graphs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
     def assemble(self, state: State) -> None:
         state.f.zero_()
@@ -97,15 +103,56 @@ class Stepper:
             c.project_force(state)
 
     def step(self, state: State) -> None:
-        self.assemble(state)
         solver = self.solver
         dt = self.dt_s
-        solver.step(state, self.control, dt)
+        graph = self._graph(state) if self.use_graphs else None
+        if graph is not None:  # the same calls, in the same order, replayed as one graph
+            solver.take_dt(dt)
+            graph()
+        else:
+            self.assemble(state)
+            solver.step(state, self.control, dt)
         state.step += 1
         if solver.physical_time:
             state.time_s += dt
+        if graph is None:
+            for c in self.constraints:
+                c.project_state(state)
+
+    def _step_programs(self, state: State) -> list | None:
+        """The recorded calls of one step, part by part (terms, force projections, solver, state
+        projections); None where a part runs host code of its own (a term or constraint that
+        overrides ``apply``/``project_*``, a solver with its own ``step``: the viscous solve)."""
+        solver = self.solver
+        if solver is None or type(solver).step is not Solver.step:
+            return None
+        parts = []
+        for t in self.terms:
+            if type(t).apply is not Term.apply:
+                return None
+            parts.append(t.program(state))
+        for c in self._force_constraints:
+            if type(c).project_force is not Constraint.project_force:
+                return None
+            parts.append(c.program(state, "force"))
+        parts.append(solver.program(state))
         for c in self.constraints:
-            c.project_state(state)
+            if type(c).project_state is not Constraint.project_state:
+                return None
+            parts.append(c.program(state, "state"))
+        return parts
+
+    def _graph(self, state: State):
+        """One step on ``state`` as one graph (warp_rbc.launches.capture), captured again when a
+        part recorded its program anew; None where a part does host work."""
+        parts = self._step_programs(state)
+        if parts is None:
+            return None
+        held = self._graphs.get(state)
+        if held is None or len(held[0]) != len(parts) or any(a is not b for a, b in zip(held[0], parts)):
+            calls = [state.f.zero_] + [c for p in parts for c in p]
+            held = self._graphs[state] = (parts, capture(calls, self.model.device))
+        return held[1]
 
     def update_terms(self) -> None:
         """Hand the Control to every term (after a schedule changed it)."""
