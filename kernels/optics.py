@@ -16,6 +16,13 @@ without an event (``consistent_hit``, ``GHOST_BUDGET``); so is a child's hit wit
 ``SAME_POINT`` offsets of the event it came from (the next face of the same vertex or edge: a
 smooth surface is not met twice at one point).
 
+On a mesh the host has certified convex a ray crosses the surface at most twice, so the face whose
+triangle the ray's line crosses from the side the branch is on is the hit, without a BVH search:
+``convex_walk`` starts from the face in the direction of a sphere-estimated hit (``radial_faces``,
+a θ–φ table rebuilt each trace) and steps across the edge the line passes outside of, with the
+watertight ray–triangle test of Woop, Benthin & Wald, JCGT 2(1) 2013 (the one ``wp.mesh_query_ray``
+uses); a walk that does not end within ``WALK_STEPS`` falls back to the BVH query.
+
 Units: µm, mW, pN. ``PN_PER_MW`` = 1 mW / c in pN.
 """
 
@@ -29,6 +36,7 @@ GHOST_BUDGET = 16  # contradictory hits passed through per ray before the rest i
 DEGENERATE_BARY = 1.0e-5  # barycentric distance from a vertex below which a hit is on the vertex
 RING_SAMPLES = 8  # queries around a hit on a vertex for the faces that share it
 SAME_POINT = 10.0  # a child's hit closer than this many offsets to its parent's is the same point
+WALK_STEPS = 48  # faces a convex walk may visit before the BVH query takes over
 stack_scalar = wp.types.vector(length=STACK, dtype=wp.float32)
 stack_vec = wp.types.matrix(shape=(STACK, 3), dtype=wp.float32)
 
@@ -60,6 +68,174 @@ def consistent_hit(found: bool, normal: wp.vec3, d: wp.vec3, inside: bool):
     return front != inside
 
 
+@wp.func
+def shear_axes(d: wp.vec3):
+    """Woop's ray frame: kz the dominant axis of d, (kx, ky) the other two in right-handed order."""
+    kz = int(0)
+    if wp.abs(d[1]) > wp.abs(d[kz]):
+        kz = 1
+    if wp.abs(d[2]) > wp.abs(d[kz]):
+        kz = 2
+    kx = (kz + 1) % 3
+    ky = (kx + 1) % 3
+    if d[kz] < 0.0:
+        tmp = kx
+        kx = ky
+        ky = tmp
+    return kx, ky, kz
+
+
+@wp.func
+def radial_seed(grid: wp.array(dtype=wp.int32), n_theta: int, n_phi: int, center_um: wp.vec3, x: wp.vec3):
+    """The face seen from ``center_um`` in the direction of ``x`` (the ``radial_faces`` table)."""
+    u = unit_or(x - center_um, wp.vec3(0.0, 0.0, 1.0))
+    theta = wp.acos(wp.clamp(u[2], -1.0, 1.0))
+    phi = wp.atan2(u[1], u[0])
+    i = wp.clamp(int(theta * (float(n_theta) / 3.14159265)), 0, n_theta - 1)
+    j = wp.clamp(int((phi + 3.14159265) * (float(n_phi) / 6.2831853)), 0, n_phi - 1)
+    return grid[i * n_phi + j]
+
+
+@wp.func
+def convex_walk(
+    points: wp.array(dtype=wp.vec3),
+    indices: wp.array(dtype=wp.int32),
+    neighbours: wp.array(dtype=wp.int32),
+    o: wp.vec3,
+    d: wp.vec3,
+    seed: int,
+    inside: bool,
+    max_t: float,
+):
+    """Walk from face ``seed`` to the face the ray (o, d) crosses on a convex closed mesh: a face
+    seen from its front from outside, from its back from inside. Returns (status, face, t, u, v,
+    unit normal): status 1 found, 0 the walk ended on the other sheet or ran out of steps (ask
+    the BVH). ``neighbours[3f + k]`` is the face across edge (f_k, f_k+1)."""
+    kx, ky, kz = shear_axes(d)
+    sx = d[kx] / d[kz]
+    sy = d[ky] / d[kz]
+    sz = 1.0 / d[kz]
+    f = seed
+    status = int(0)
+    t = float(0.0)
+    u = float(0.0)
+    v = float(0.0)
+    normal = wp.vec3(0.0)
+    step = int(0)
+    while step < WALK_STEPS:
+        step += 1
+        a = points[indices[3 * f + 0]]
+        b = points[indices[3 * f + 1]]
+        c = points[indices[3 * f + 2]]
+        pa = a - o
+        pb = b - o
+        pc = c - o
+        ax = pa[kx] - sx * pa[kz]
+        ay = pa[ky] - sy * pa[kz]
+        bx = pb[kx] - sx * pb[kz]
+        by = pb[ky] - sy * pb[kz]
+        cx = pc[kx] - sx * pc[kz]
+        cy = pc[ky] - sy * pc[kz]
+        wu = cx * by - cy * bx
+        wv = ax * cy - ay * cx
+        ww = bx * ay - by * ax
+        det = wu + wv + ww
+        if det < 0.0:
+            wu = -wu
+            wv = -wv
+            ww = -ww
+        if wu >= 0.0 and wv >= 0.0 and ww >= 0.0 and det != 0.0:
+            # the line crosses this triangle: the hit if on the branch's side and ahead
+            n = wp.cross(b - a, c - a)
+            front = wp.dot(n, d) <= 0.0
+            tt = (wu * (sz * pa[kz]) + wv * (sz * pb[kz]) + ww * (sz * pc[kz])) / (wu + wv + ww)
+            if front != inside and tt >= 0.0 and tt < max_t:
+                status = 1
+                t = tt
+                u = wu / (wu + wv + ww)
+                v = wv / (wu + wv + ww)
+                normal = wp.normalize(n)
+            step = WALK_STEPS
+        else:
+            # across the edge the line passes outside of (opposite the most negative weight)
+            k = int(0)
+            if wu <= wv and wu <= ww:
+                k = 1
+            elif wv <= ww:
+                k = 2
+            f = neighbours[3 * f + k]
+    return status, f, t, u, v, normal
+
+
+@wp.kernel
+def radial_faces(
+    mesh: wp.uint64,
+    center_um: wp.vec3,
+    n_theta: int,
+    n_phi: int,
+    max_t_um: float,
+    grid: wp.array(dtype=wp.int32),
+):
+    """The face hit from ``center_um`` in the direction of each θ–φ cell centre (0 where none)."""
+    tid = wp.tid()
+    i = tid / n_phi
+    j = tid - i * n_phi
+    theta = (float(i) + 0.5) * (3.14159265 / float(n_theta))
+    phi = (float(j) + 0.5) * (6.2831853 / float(n_phi)) - 3.14159265
+    d = wp.vec3(wp.sin(theta) * wp.cos(phi), wp.sin(theta) * wp.sin(phi), wp.cos(theta))
+    q = wp.mesh_query_ray(mesh, center_um, d, max_t_um)
+    grid[tid] = 0
+    if q.result:
+        grid[tid] = q.face
+
+
+@wp.func
+def convex_query(
+    points: wp.array(dtype=wp.vec3),
+    indices: wp.array(dtype=wp.int32),
+    neighbours: wp.array(dtype=wp.int32),
+    grid: wp.array(dtype=wp.int32),
+    n_theta: int,
+    n_phi: int,
+    center_um: wp.vec3,
+    r_mean_um: float,
+    r_max_um: float,
+    o: wp.vec3,
+    d: wp.vec3,
+    inside: bool,
+    max_t: float,
+):
+    """The hit of ray (o, d) on a convex mesh around ``center_um`` (every vertex within
+    ``r_max_um``): (status, face, t, u, v, unit normal), status 1 a hit, 0 a sure miss (the ray
+    passes the bounding sphere), −1 undecided (ask the BVH). The walk starts from the face in the
+    direction of the ray's crossing of the sphere of radius ``r_mean_um`` (entry from outside,
+    exit from inside; the closest approach where it passes that sphere)."""
+    oc = o - center_um
+    b = wp.dot(oc, d)
+    cc = wp.dot(oc, oc)
+    status = int(-1)
+    face = int(0)
+    t = float(0.0)
+    u = float(0.0)
+    v = float(0.0)
+    normal = wp.vec3(0.0)
+    disc_max = b * b - (cc - r_max_um * r_max_um)
+    if not inside and (disc_max < 0.0 or b > 0.0 and cc > r_max_um * r_max_um):
+        status = 0  # outside the bounding sphere and never entering it
+    else:
+        disc = b * b - (cc - r_mean_um * r_mean_um)
+        t_guess = -b
+        if disc > 0.0:
+            t_guess = -b + wp.sqrt(disc)
+            if not inside and -b - wp.sqrt(disc) >= 0.0:
+                t_guess = -b - wp.sqrt(disc)
+        seed = radial_seed(grid, n_theta, n_phi, center_um, o + wp.max(t_guess, 0.0) * d)
+        found, face, t, u, v, normal = convex_walk(points, indices, neighbours, o, d, seed, inside, max_t)
+        if found == 1:
+            status = 1
+    return status, face, t, u, v, normal
+
+
 @wp.kernel
 def trace_rays(
     mesh: wp.uint64,
@@ -76,6 +252,14 @@ def trace_rays(
     max_t_um: float,
     torque_center_um: wp.vec3,
     convex: int,
+    points_um: wp.array(dtype=wp.vec3),
+    neighbours: wp.array(dtype=wp.int32),
+    grid: wp.array(dtype=wp.int32),
+    n_theta: int,
+    n_phi: int,
+    center_um: wp.vec3,
+    r_mean_um: float,
+    r_max_um: float,
     vertex_force_pN: wp.array(dtype=wp.vec3),
     face_force_pN: wp.array(dtype=wp.vec3),
     ray_force_pN: wp.array(dtype=wp.vec3),
@@ -88,7 +272,10 @@ def trace_rays(
     exerted, the momentum flux it carried away (escaped branches) or left untraced (dropped
     branches: below ``min_power_fraction`` of the ray's power, or past ``max_events``), the
     dropped power and the number of events. ``convex`` ≠ 0 (the host checked every dihedral) lets
-    branches that leave the surface escape without a query."""
+    branches that leave the surface escape without a query and finds hits by ``convex_query``
+    (``points_um`` the mesh's points, ``neighbours`` its face adjacency, ``grid`` the
+    ``radial_faces`` table of n_theta × n_phi cells about ``center_um``, ``r_mean_um`` and
+    ``r_max_um`` the mean and largest vertex distance from it)."""
     tid = wp.tid()
     p0 = ray_power_mW[tid]
     st_o = stack_vec()
@@ -122,8 +309,27 @@ def trace_rays(
         n_here = st_n[sp]
         depth = int(st_k[sp])
         inside = st_in[sp] > 0.5
-        q = wp.mesh_query_ray(mesh, o, d, max_t_um)
-        ok = consistent_hit(q.result, q.normal, d, inside)
+        status = int(-1)
+        hit = False
+        hit_face = int(0)
+        hit_t = float(0.0)
+        hit_u = float(0.0)
+        hit_v = float(0.0)
+        hit_normal = wp.vec3(0.0)
+        if convex != 0:
+            status, hit_face, hit_t, hit_u, hit_v, hit_normal = convex_query(
+                points_um, indices, neighbours, grid, n_theta, n_phi, center_um, r_mean_um, r_max_um, o, d, inside,
+                max_t_um)
+            hit = status == 1
+        if status < 0:
+            q = wp.mesh_query_ray(mesh, o, d, max_t_um)
+            hit = q.result
+            hit_face = q.face
+            hit_t = q.t
+            hit_u = q.u
+            hit_v = q.v
+            hit_normal = q.normal
+        ok = consistent_hit(hit, hit_normal, d, inside)
         if not ok:
             # a vertex or an edge: ask again from origins shifted across the ray
             a = any_perpendicular(d)
@@ -135,21 +341,26 @@ def trace_rays(
                     q_try = wp.mesh_query_ray(mesh, o_try, d, max_t_um)
                     if consistent_hit(q_try.result, q_try.normal, d, inside):
                         ok = True
-                        q = q_try
+                        hit = q_try.result
+                        hit_face = q_try.face
+                        hit_t = q_try.t
+                        hit_u = q_try.u
+                        hit_v = q_try.v
+                        hit_normal = q_try.normal
                         o = o_try
-        if ok and q.result and depth > 0 and q.t < SAME_POINT * offset_um:
+        if ok and hit and depth > 0 and hit_t < SAME_POINT * offset_um:
             ok = False  # the branch re-hits the point it left (a vertex or an edge): no second event there
         if not ok:
-            if q.result and ghosts < GHOST_BUDGET and sp < STACK:
+            if hit and ghosts < GHOST_BUDGET and sp < STACK:
                 # grazing the mesh at a vertex or edge from the side it is not on: no interface crossed
                 ghosts += 1
-                st_o[sp] = o + (q.t + offset_um) * d
+                st_o[sp] = o + (hit_t + offset_um) * d
                 sp += 1
                 continue
             out += PN_PER_MW * p * n_here * d
             dropped += p
             continue
-        if not q.result:
+        if not hit:
             out += PN_PER_MW * p * n_here * d
             continue
         if depth >= max_events:
@@ -157,9 +368,9 @@ def trace_rays(
             dropped += p
             continue
         events += 1
-        normal = wp.normalize(q.normal)
-        hit = o + q.t * d
-        face = q.face
+        normal = wp.normalize(hit_normal)
+        hit_um = o + hit_t * d
+        face = hit_face
         i0 = indices[3 * face + 0]
         i1 = indices[3 * face + 1]
         i2 = indices[3 * face + 2]
@@ -168,8 +379,8 @@ def trace_rays(
         nb = n_inside
         entering = wp.dot(normal, d) <= 0.0
         surface_normal = normal
-        w = 1.0 - q.u - q.v
-        if wp.max(wp.max(q.u, q.v), w) > 1.0 - DEGENERATE_BARY:
+        w = 1.0 - hit_u - hit_v
+        if wp.max(wp.max(hit_u, hit_v), w) > 1.0 - DEGENERATE_BARY:
             ra = any_perpendicular(d)
             rb = wp.cross(d, ra)
             acc = wp.vec3(0.0)
@@ -216,10 +427,10 @@ def trace_rays(
         trans = 1.0 - refl
         f = PN_PER_MW * p * (na * d - refl * na * d_r - trans * nb * d_t)
         force += f
-        torque += wp.cross(hit - torque_center_um, f)
-        wp.atomic_add(vertex_force_pN, i0, q.u * f)
-        wp.atomic_add(vertex_force_pN, i1, q.v * f)
-        wp.atomic_add(vertex_force_pN, i2, (1.0 - q.u - q.v) * f)
+        torque += wp.cross(hit_um - torque_center_um, f)
+        wp.atomic_add(vertex_force_pN, i0, hit_u * f)
+        wp.atomic_add(vertex_force_pN, i1, hit_v * f)
+        wp.atomic_add(vertex_force_pN, i2, (1.0 - hit_u - hit_v) * f)
         wp.atomic_add(face_force_pN, face, f)
         # children: transmitted pushed first so the (usually weaker) reflection is followed first
         for child in range(2):
@@ -227,14 +438,14 @@ def trace_rays(
             cd = d_t
             ce = e_t
             cn = nb
-            co = hit - offset_um * m
+            co = hit_um - offset_um * m
             outside = not entering
             if child == 1:
                 cp = refl * p
                 cd = d_r
                 ce = e_r
                 cn = na
-                co = hit + offset_um * m
+                co = hit_um + offset_um * m
                 outside = entering
             if cp > 0.0:
                 if convex != 0 and outside:

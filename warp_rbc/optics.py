@@ -21,6 +21,8 @@ from .launches import launch
 from .runtime import init_warp
 
 PN_PER_MW = kern.PN_PER_MW
+#: θ × φ cells of the table of faces seen from the centre, the start of the convex walk
+RADIAL_CELLS = (64, 128)
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,8 @@ class OpticalTracer:
         self._mesh = wp.Mesh(points=self._points, indices=self._indices)
         self._vertex_force = wp.zeros(len(v), dtype=wp.vec3, device=self.device)
         self._face_force = wp.zeros(len(self.faces), dtype=wp.vec3, device=self.device)
+        self._neighbours = wp.array(face_neighbours(self.faces).ravel(), dtype=wp.int32, device=self.device)
+        self._radial = wp.zeros(RADIAL_CELLS[0] * RADIAL_CELLS[1], dtype=wp.int32, device=self.device)
         self.offset_um = 1e-4 * mean_edge_length_um(v, self.faces)
         self._rays: RaySet | None = None
         self._ray_reach_um = 0.0
@@ -127,6 +131,12 @@ class OpticalTracer:
         volume_center = volume_centroid_um(v, self.faces)
         self.convex = is_convex(v, self.faces)
         n = len(self._rays)
+        center = wp.vec3(*volume_center.astype(np.float32))
+        r_um = np.linalg.norm(v - volume_center, axis=1)
+        r_mean_um, r_max_um = float(r_um.mean()), float(r_um.max() * (1.0 + 1e-5) + self.offset_um)
+        if n and self.convex:
+            launch(kern.radial_faces, len(self._radial), [self._mesh.id, center, *RADIAL_CELLS, self._max_t_um],
+                   self.device, outputs=[self._radial])
         if n:
             launch(
                 kern.trace_rays,
@@ -134,8 +144,8 @@ class OpticalTracer:
                 [
                     self._mesh.id, self._indices, self._ray_origin, self._ray_dir, self._ray_efield,
                     self._ray_power, self.n_medium, self.n_cell, self.max_events, self.min_power_fraction,
-                    self.offset_um, self._max_t_um, wp.vec3(*volume_center.astype(np.float32)),
-                    int(self.convex),
+                    self.offset_um, self._max_t_um, center, int(self.convex),
+                    self._points, self._neighbours, self._radial, *RADIAL_CELLS, center, r_mean_um, r_max_um,
                 ],
                 self.device,
                 outputs=[
@@ -175,6 +185,20 @@ def dark_forces(vertices_um: np.ndarray, faces: np.ndarray) -> OpticalForces:
     nv, nf, z3 = len(vertices_um), len(faces), np.zeros(3)
     return OpticalForces(np.zeros((nv, 3)), np.zeros((nf, 3)), np.zeros(nf), np.zeros(nv), z3, z3, z3, z3, 0.0, 0, 0,
                          0.0, np.zeros((0, 3)))
+
+
+def face_neighbours(faces: np.ndarray) -> np.ndarray:
+    """(F, 3) int32: the face across edge (f_k, f_k+1) of each face f of a closed, consistently
+    wound mesh (the face holding the reversed half-edge); −1 where the mesh has no such face."""
+    faces = np.asarray(faces, dtype=np.int64)
+    n = int(faces.max()) + 1 if len(faces) else 1
+    src, dst = faces.ravel(), np.roll(faces, -1, axis=1).ravel()
+    key = src * n + dst
+    order = np.argsort(key)
+    want = dst * n + src
+    pos = np.clip(np.searchsorted(key[order], want), 0, len(key) - 1)
+    found = key[order][pos] == want
+    return np.where(found, order[pos] // 3, -1).reshape(-1, 3).astype(np.int32)
 
 
 def _reach(v: np.ndarray, center: np.ndarray) -> float:
