@@ -181,7 +181,8 @@ def test_a_jump_that_blows_up_is_sub_stepped(monkeypatch):
         return row, np.full((4, 3), value), np.zeros((1, 3), int)
 
     monkeypatch.setattr(C, "solve_point", fake)
-    rows = C.run_continuation(MILLS, "loads.0.force_pN", [0.0, 193.0], None, max_halvings=4)
+    # (the fake reads the start as the last settled point: no secant extrapolation here)
+    rows = C.run_continuation(MILLS, "loads.0.force_pN", [0.0, 193.0], None, max_halvings=4, predictor="previous")
     assert [r["value"] for r in rows] == [0.0, 193.0] and all(r["converged"] for r in rows), (rows, calls)
     assert rows[1]["substeps"] >= 2 and not rows[1]["stopped"]
     assert abs(calls[-1][1] - calls[-1][0]) <= 50.0  # the last run reached 193 pN from a settled point
@@ -189,8 +190,61 @@ def test_a_jump_that_blows_up_is_sub_stepped(monkeypatch):
     assert starts == sorted(starts)  # every retry starts from the last settled point, never back
     # with too few halvings allowed the ramp stops at the point with the cause in its row
     calls.clear()
-    rows = C.run_continuation(MILLS, "loads.0.force_pN", [0.0, 193.0, 10.0], None, max_halvings=1)
+    rows = C.run_continuation(MILLS, "loads.0.force_pN", [0.0, 193.0, 10.0], None, max_halvings=1,
+                              predictor="previous")
     assert len(rows) == 2 and not rows[1]["converged"] and "inverted triangles" in rows[1]["stopped"]
+
+
+def test_the_secant_start_is_exact_for_a_linear_response():
+    # x(F) = x0 + F d: the secant through two settled points predicts any third exactly; with no
+    # earlier point of the same mesh it is the last point itself
+    from warp_rbc.continuation import secant_start
+
+    rng = np.random.default_rng(3)
+    x0, d = rng.standard_normal((50, 3)), rng.standard_normal((50, 3))
+    for f_old, f_prev, f_new in ((20.0, 40.0, 70.0), (100.0, 80.0, 75.0), (0.0, 16.0, 16.5)):
+        got = secant_start(x0 + f_old * d, f_old, x0 + f_prev * d, f_prev, f_new)
+        np.testing.assert_allclose(got, x0 + f_new * d, rtol=0, atol=1e-12)
+    x = x0 + 5.0 * d
+    assert secant_start(None, None, x, 5.0, 9.0) is x
+    assert secant_start(np.zeros((12, 3)), 1.0, x, 5.0, 9.0) is x  # another mesh
+    with pytest.raises(ValueError, match="predictor"):
+        run_continuation(MILLS, "loads.0.force_pN", [1.0], None, predictor="tangent")
+
+
+def test_a_warm_start_takes_its_step_from_the_shape_it_starts_on():
+    # the stability limit of a stretched shape is below the rest shape's (the WLC springs stiffen
+    # towards their contour length): FIRE's largest step must be half the limit where the run
+    # starts, not half the rest shape's; an explicit solver.dt_s is kept as it is
+    from warp_rbc import Simulation
+    from warp_rbc.continuation import warm_start
+    from warp_rbc.integrate import FireSolver, estimate_stiffness
+
+    scene = load_scene(MILLS, {**QUICK, "loads.0.force_pN": 100.0}, check_run=True)
+    sim = Simulation(scene)
+    rest_limit = sim.solver.limit_s
+    x = sim.model.rest_vertices_um * np.array([1.5, 0.8, 0.8])  # a stretched shape, 50 % along x
+    warm_start(sim, x)
+    np.testing.assert_allclose(sim.state.vertices_um(), x, rtol=0, atol=1e-12)
+    limit = FireSolver.limit_of(estimate_stiffness(sim.model, sim.all_terms, positions_um=x))
+    assert sim.solver.limit_s == pytest.approx(limit, rel=1e-9) and limit < 0.9 * rest_limit
+    assert sim.solver.params.numpy()[0] == pytest.approx(0.5 * limit, rel=1e-9)  # FIRE's dt_max
+    assert sim.stepper.solver is sim.solver
+    explicit = Simulation(load_scene(MILLS, {**QUICK, "solver.dt_s": 1e-8}, check_run=True))
+    warm_start(explicit, x)
+    assert explicit.solver.dt0_s == 1e-8 and explicit.solver.params.numpy()[0] == 1e-8
+
+
+def test_the_secant_and_the_previous_start_reach_the_same_equilibrium():
+    tight = {**QUICK, "solver.force_tolerance": 1e-7, "solver.shape_tolerance": 1e-8}
+    secant = run_continuation(MILLS, "loads.0.force_pN", [40.0, 80.0, 120.0], None, overrides=tight)
+    previous = run_continuation(MILLS, "loads.0.force_pN", [40.0, 80.0, 120.0], None, overrides=tight,
+                                predictor="previous")
+    assert all(r["converged"] for r in secant + previous)
+    for a, b in zip(secant, previous):
+        assert a["axial_diameter_um"] == pytest.approx(b["axial_diameter_um"], abs=2e-4)
+        assert a["transverse_diameter_um"] == pytest.approx(b["transverse_diameter_um"], abs=2e-4)
+        assert abs(a["volume_change_rel"]) < 1e-6
 
 
 def test_an_unreachable_point_stops_the_ramp_with_its_cause():

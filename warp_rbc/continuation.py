@@ -2,11 +2,12 @@
 which every point starts from the equilibrium of the point before it (a warm start), as an
 experiment raises its force step by step; the start is the secant through the last two
 equilibria (the displacement extrapolated linearly in the swept value) and the explicit step is
-estimated on that start, not on the rest shape (:func:`warm_start`). A point that does not settle — an InstabilityError
-after the stepper's own back-offs (warp_rbc.coupling.base.Stepper), or no convergence within the
-step budget — is approached again in halves from the last settled point (automatic
-sub-stepping): the step from it is halved on each failure, up to ``max_halvings`` times, and
-kept while the intermediate points settle; then the ramp stops there with the cause. The
+estimated on that start, not on the rest shape (:func:`warm_start`). A point that does not
+settle — an InstabilityError after the stepper's own back-offs (warp_rbc.coupling.base.Stepper),
+or no convergence within the step budget — is approached again in halves from the last settled
+point (automatic sub-stepping): the step from it is halved on each failure, up to
+``max_halvings`` times, and kept while the intermediate points settle; then the ramp stops there
+with the cause. The
 measures of every point go to ``sweep.csv``: the swept value, the run's scalar summary keys,
 the axial and transverse diameters along the pull axis (warp_rbc.beads), the volume change, the
 sub-steps taken; the final shapes go to ``sweep_shapes.npz``.
