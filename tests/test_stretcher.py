@@ -110,3 +110,29 @@ def test_traction_on_the_swollen_cell_against_guck_cos_n():
     (s0, n), _ = curve_fit(lambda c, s0, n: s0 * c**n, mids, band, p0=(band[0], 2.0))
     # stated in docs/natural_cell.md (level 4, 2 × 20 000 rays): σ0 = 1.34 Pa, n = 1.13
     assert s0 == pytest.approx(1.342, rel=0.01) and n == pytest.approx(1.134, abs=0.02)
+
+
+#: the dynamic run at level 3 with 2 × 5000 rays before the settling rule of the scene (a retrace
+#: every 20 steps, shape tolerance 10⁻⁵): stalled after 10 560 steps, its extents over the last
+#: 10 080 steps (169 checks) — z (along the beams) 7.9125 µm (7.906–7.917), x 6.6076, y 6.6392 µm
+STALLED_MEAN_UM = {"z_extent_um": 7.9125, "major_axis_um": 6.6076, "minor_axis_um": 6.6392}
+
+
+@pytest.mark.slow
+def test_the_dynamic_stretch_settles_where_the_stalled_run_hovered():
+    # the ray-sampled load moves the shape by ~0.02 µm from one trace to the next (rays refracted
+    # by another facet): with a retrace every 20 steps the run hovered there without settling;
+    # retraced only after 0.02 of an edge of motion and settled within 10⁻³ of the cell's size, it
+    # converges — to the shape the stalled run hovered around, within that trace-to-trace noise
+    from warp_rbc import Simulation
+
+    scene = load_scene(SCENE, {"cell.mesh_level": 3, "beams.0.rays": 5000, "beams.1.rays": 5000, "output.usd": False,
+                               "output.plots": False}, check_run=True)
+    s = Simulation(scene).run(quiet=True).summary
+    assert s["converged"] and s["stopped"] == "converged", s["stopped"]
+    assert abs(s["volume_change_rel"]) < 1e-6
+    for key, mean in STALLED_MEAN_UM.items():
+        assert s[key] == pytest.approx(mean, abs=0.02), key
+    radius = scene.cell.radius_um
+    # stretched along the beams, narrowed across them (strain of the diameter 2ρ)
+    assert s["z_extent_um"] / (2 * radius) - 1 > 0.10 and s["major_axis_um"] / (2 * radius) - 1 < -0.06
