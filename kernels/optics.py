@@ -164,6 +164,8 @@ def convex_walk(
             elif wv <= ww:
                 k = 2
             f = neighbours[3 * f + k]
+            if f < 0:
+                step = WALK_STEPS  # an open edge (the host certifies closed meshes only)
     return status, f, t, u, v, normal
 
 

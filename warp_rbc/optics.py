@@ -15,7 +15,7 @@ import numpy as np
 import warp as wp
 
 from .beams import RaySet, rays_of_beams
-from .geometry import face_normals_areas, is_convex, mean_edge_length_um, vertex_normals_areas, volume_centroid_um
+from .geometry import edge_topology, face_normals_areas, mean_edge_length_um, vertex_normals_areas, volume_centroid_um
 from .kernels import optics as kern
 from .launches import launch
 from .runtime import init_warp
@@ -61,6 +61,10 @@ class OpticalTracer:
         self._mesh = wp.Mesh(points=self._points, indices=self._indices)
         self._vertex_force = wp.zeros(len(v), dtype=wp.vec3, device=self.device)
         self._face_force = wp.zeros(len(self.faces), dtype=wp.vec3, device=self.device)
+        try:
+            self._edges, self._opposite = edge_topology(self.faces)  # the faces never change
+        except ValueError:
+            self._edges = self._opposite = None  # not closed: never convex
         self._neighbours = wp.array(face_neighbours(self.faces).ravel(), dtype=wp.int32, device=self.device)
         self._radial = wp.zeros(RADIAL_CELLS[0] * RADIAL_CELLS[1], dtype=wp.int32, device=self.device)
         self.offset_um = 1e-4 * mean_edge_length_um(v, self.faces)
@@ -98,10 +102,24 @@ class OpticalTracer:
         self._ray_dropped = wp.zeros(n, dtype=wp.float32, device=dev)
         self._ray_events = wp.zeros(n, dtype=wp.int32, device=dev)
         self._max_t_um = float(4.0 * (np.abs(rays.origins_um).max() + 1.0)) if n else 1.0
+        self._power_in_mW = float(rays.power_mW.sum())
+        self._momentum_in_pN = PN_PER_MW * self.n_medium * (rays.power_mW[:, None] * rays.directions).sum(axis=0)
 
     @property
     def rays(self) -> RaySet:
         return self._rays
+
+    def _is_convex(self, v: np.ndarray, tol_rel: float = 1e-9) -> bool:
+        """``geometry.is_convex`` on the edge topology kept from the constructor: across each edge
+        (a, b) of face (a, b, c) the far vertex d of the neighbour (b, a, d) lies on the inner side
+        of the face's plane."""
+        if self._edges is None:
+            return False
+        a, b = v[self._edges[:, 0]], v[self._edges[:, 1]]
+        c, d = v[self._opposite[:, 0]], v[self._opposite[:, 1]]
+        n = np.cross(b - a, c - a)
+        scale = np.linalg.norm(n, axis=1) * (np.abs(v).max() + 1e-300)
+        return bool(np.all(np.einsum("ij,ij->i", n, d - a) <= tol_rel * scale))
 
     def first_hits(self, origins_um, directions) -> tuple[np.ndarray, np.ndarray]:
         """Nearest face each ray hits on the current shape (−1: none) and the distance (µm)."""
@@ -129,7 +147,7 @@ class OpticalTracer:
         self._vertex_force.zero_()
         self._face_force.zero_()
         volume_center = volume_centroid_um(v, self.faces)
-        self.convex = is_convex(v, self.faces)
+        self.convex = self._is_convex(v)
         n = len(self._rays)
         center = wp.vec3(*volume_center.astype(np.float32))
         r_um = np.linalg.norm(v - volume_center, axis=1)
@@ -156,12 +174,10 @@ class OpticalTracer:
         vf = self._vertex_force.numpy().astype(np.float64)
         ff = self._face_force.numpy().astype(np.float64)
         ray_force = self._ray_force.numpy().astype(np.float64)
-        rays = self._rays
-        power_in = float(rays.power_mW.sum())
-        momentum_in = PN_PER_MW * self.n_medium * (rays.power_mW[:, None] * rays.directions).sum(axis=0)
         n_f, a_f = face_normals_areas(v, self.faces)
         n_v, a_v = vertex_normals_areas(v, self.faces)
-        dropped = float(self._ray_dropped.numpy().astype(np.float64).sum())
+        power_in = self._power_in_mW
+        dropped = float(self._ray_dropped.numpy().sum(dtype=np.float64))
         wall = time.perf_counter() - start
         return OpticalForces(
             vertex_force_pN=vf,
@@ -169,12 +185,12 @@ class OpticalTracer:
             face_traction_Pa=np.einsum("ij,ij->i", ff, n_f) / a_f,
             vertex_traction_Pa=np.einsum("ij,ij->i", vf, n_v) / a_v,
             net_force_pN=ray_force.sum(axis=0),
-            net_torque_pN_um=self._ray_torque.numpy().astype(np.float64).sum(axis=0),
-            momentum_in_pN=momentum_in,
-            momentum_out_pN=self._ray_out.numpy().astype(np.float64).sum(axis=0),
+            net_torque_pN_um=self._ray_torque.numpy().sum(axis=0, dtype=np.float64),
+            momentum_in_pN=self._momentum_in_pN.copy(),
+            momentum_out_pN=self._ray_out.numpy().sum(axis=0, dtype=np.float64),
             untraced_power_fraction=dropped / power_in if power_in > 0 else 0.0,
             rays_traced=n,
-            interface_events=int(self._ray_events.numpy().astype(np.int64).sum()),
+            interface_events=int(self._ray_events.numpy().sum(dtype=np.int64)),
             wall_time_s=wall,
             ray_force_pN=ray_force,
         )
