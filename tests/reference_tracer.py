@@ -35,27 +35,42 @@ def sphere_intersector(center, radius):
 
 def trimesh_intersector(mesh, caster=None):
     """Nearest hit of rays with a trimesh mesh through ``caster`` (default ``mesh.ray``: embree
-    when ``embreex`` is installed, trimesh's own triangle caster otherwise)."""
+    when ``embreex`` is installed, trimesh's own triangle caster otherwise); besides the hit, the
+    point and the normal, the hit face's three vertex indices and the point's barycentric weights
+    on them (for the vertex forces of :func:`trace`)."""
     face_normals = np.asarray(mesh.face_normals)
+    faces = np.asarray(mesh.faces)
+    triangles = np.asarray(mesh.triangles)
     caster = mesh.ray if caster is None else caster
 
     def intersect(o, d):
         hit = np.zeros(len(o), dtype=bool)
         x = np.zeros_like(o)
         normal = np.zeros_like(o)
+        corners = np.zeros((len(o), 3), dtype=np.int64)
+        weights = np.zeros((len(o), 3))
         tri, ray, loc = caster.intersects_id(o, d, multiple_hits=False, return_locations=True)
         hit[ray] = True
         x[ray] = loc
         normal[ray] = face_normals[tri]
-        return hit, x, normal
+        corners[ray] = faces[tri]
+        a, b, c = triangles[tri, 0], triangles[tri, 1], triangles[tri, 2]
+        n = np.cross(b - a, c - a)
+        nn = np.einsum("ij,ij->i", n, n)
+        wa = np.einsum("ij,ij->i", np.cross(c - b, loc - b), n) / nn
+        wb = np.einsum("ij,ij->i", np.cross(a - c, loc - c), n) / nn
+        weights[ray] = np.stack([wa, wb, 1.0 - wa - wb], axis=1)
+        return hit, x, normal, corners, weights
 
     return intersect
 
 
 def trace(intersect, origins, directions, efields, power_mW, n_out, n_in, max_events=6,
-          min_power_fraction=1e-4, offset_um=1e-5):
+          min_power_fraction=1e-4, offset_um=1e-5, vertex_force_pN=None):
     """Forces (pN) per ray, momentum carried away per ray, dropped power, events — same rules as
-    ``kernels/optics.py``: Fresnel s/p split with the E-field, Minkowski flux n·P/c."""
+    ``kernels/optics.py``: Fresnel s/p split with the E-field, Minkowski flux n·P/c. With an
+    intersector that gives the hit face's vertices and weights (:func:`trimesh_intersector`),
+    each event's force is also added to ``vertex_force_pN`` (V, 3) by the hit's barycentric weights."""
     n_rays = len(power_mW)
     o = np.asarray(origins, float)
     d = np.asarray(directions, float)
@@ -70,12 +85,13 @@ def trace(intersect, origins, directions, efields, power_mW, n_out, n_in, max_ev
     dropped = np.zeros(n_rays)
     events = 0
     while len(p):
-        hit, x, normal = intersect(o, d)
+        hit, x, normal, *where = intersect(o, d)
         leave = ~hit | (depth >= max_events)
         np.add.at(out, rid[leave], PN_PER_MW * (p * n)[leave, None] * d[leave])
         np.add.at(dropped, rid[hit & (depth >= max_events)], p[hit & (depth >= max_events)])
         k = ~leave
         o, d, e, p, n, depth, rid, x, normal = (a[k] for a in (o, d, e, p, n, depth, rid, x, normal))
+        corners, weights = (w[k] for w in where) if where else (None, None)
         events += len(p)
         entering = np.einsum("ij,ij->i", normal, d) <= 0
         m = np.where(entering[:, None], normal, -normal)
@@ -105,6 +121,8 @@ def trace(intersect, origins, directions, efields, power_mW, n_out, n_in, max_ev
         d_t /= np.maximum(np.linalg.norm(d_t, axis=1), 1e-300)[:, None]
         f = PN_PER_MW * p[:, None] * (na[:, None] * d - (refl * na)[:, None] * d_r - (trans * nb)[:, None] * d_t)
         np.add.at(force, rid, f)
+        if vertex_force_pN is not None:
+            np.add.at(vertex_force_pN, corners.ravel(), (weights[:, :, None] * f[:, None, :]).reshape(-1, 3))
 
         def unit(v):
             return v / np.maximum(np.linalg.norm(v, axis=1), 1e-300)[:, None]

@@ -307,3 +307,52 @@ def test_net_force_symmetry_of_the_dual_trap(sphere4):
     print(f"x/y pair: F = {xy}, swapped: {yx} pN")
     assert 0.005 < abs(xy[0] / xy[2]) < 0.1
     assert xy[0] == pytest.approx(-yx[0], rel=1e-3) and xy[2] == pytest.approx(yx[2], rel=1e-3)
+
+
+@pytest.mark.parametrize("shape", ["ellipsoid", "dented"])
+def test_vertex_forces_match_numpy_reference(shape):
+    # The vertex forces themselves, not only their sum: on a convex ellipsoid (hits found by the
+    # convex walk) and on a dented sphere (BVH queries), each event's force spread on the hit face's
+    # vertices by barycentric weights, the kernel against the NumPy algorithm on trimesh's ray casts
+    # (float64). Tolerance: float32 hit points (~1e-7 µm) move a hit's weights by ~1e-6 on faces a few
+    # tenths of a µm wide, summed over the few rays that reach one vertex.
+    unit = icosphere(1.0, 4)
+    if shape == "ellipsoid":
+        v = unit.vertices_um * np.array([4.4, 3.5, 3.6])
+    else:
+        v = 3.0 * unit.vertices_um
+        theta = np.arccos(np.clip(v[:, 2] / 3.0, -1.0, 1.0))
+        v *= (1.0 - 0.35 * np.exp(-(theta / 0.6) ** 2))[:, None]
+    t = tracer(Surface(v, unit.faces), paper_beams(rays=600))
+    out = t.trace()
+    assert t.convex == (shape == "ellipsoid")
+    from reference_tracer import trimesh_intersector
+
+    mesh = trimesh.Trimesh(v, unit.faces, process=False)
+    vf_ref = np.zeros_like(v)
+    rays = t.rays
+    f_ref, _, _, events = reference_trace(trimesh_intersector(mesh), rays.origins_um, rays.directions, rays.efields,
+                                          rays.power_mW, N1, N2, offset_um=t.offset_um, vertex_force_pN=vf_ref)
+    assert out.interface_events == events
+    scale = N1 * PN_PER_MW * rays.power_mW.sum()
+    assert np.abs(out.vertex_force_pN - vf_ref).max() < 1e-4 * np.abs(vf_ref).max()
+    assert np.abs(out.vertex_force_pN - vf_ref).sum() < 1e-5 * scale
+    assert np.linalg.norm(out.net_force_pN - f_ref.sum(axis=0)) < 1e-6 * scale
+
+
+def test_convex_walk_gives_the_bvh_hits(sphere4):
+    # The convex walk is a search, not an approximation: on a convex mesh it finds the faces the BVH
+    # query finds, so the forces are those of the BVH path (the tracer told the mesh is not convex)
+    # to float32 rounding of the barycentric weights.
+    beams = paper_beams(rays=3000)
+    for v in (sphere4.vertices_um, sphere4.vertices_um * np.array([1.2, 0.9, 0.95]) + np.array([0.3, -0.2, 0.1])):
+        walk = tracer(Surface(v, sphere4.faces), beams)
+        bvh = tracer(Surface(v, sphere4.faces), beams)
+        bvh._is_convex = lambda _v: False
+        a, b = walk.trace(), bvh.trace()
+        assert walk.convex and not bvh.convex
+        assert a.interface_events == b.interface_events
+        scale = N1 * PN_PER_MW * walk.rays.power_mW.sum()
+        assert np.linalg.norm(a.net_force_pN - b.net_force_pN) < 1e-6 * scale
+        assert np.linalg.norm(a.net_torque_pN_um - b.net_torque_pN_um) < 1e-6 * scale * 3.86
+        assert np.abs(a.vertex_force_pN - b.vertex_force_pN).max() < 1e-5 * np.abs(b.vertex_force_pN).max()
