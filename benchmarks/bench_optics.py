@@ -5,8 +5,11 @@ trimesh's ray API (embree backend), same rays, same run.
     taskset -c 0 python benchmarks/bench_optics.py [--level 5] [--rays 100000] [--repeat 5]
 
 Level-5 icosphere (20 480 faces), the paper's two beams (D = 5.07 µm, 89 mW each), up to 6 events
-per ray path. Prints the wall time of one evaluation and ray-events per second for both, and
-their ratio. Warp's first launch compiles the module; that is excluded (a warm-up trace).
+per ray path. Prints the wall time of one evaluation and interface events per second for both,
+their ratio, and the time embree takes for the first hits alone of the same rays (the floor of any
+multi-event trace built on it). Warp's first launch compiles the module; that is excluded (a
+warm-up trace). The icosphere is convex: the tracer finds its hits by the convex walk
+(kernels/optics.py), the BVH query only where a walk does not end.
 """
 
 from __future__ import annotations
@@ -60,16 +63,21 @@ def main(argv=None):
                               n1, n2, args.max_events, 1e-4, offset_um=tracer.offset_um)
     t_ref, (f_ref, _, _, events_ref) = best_of(ref, max(1, args.repeat // 2))
 
+    t_first, _ = best_of(lambda: mesh.ray.intersects_first(rays.origins_um, rays.directions), args.repeat)
+
     agree = np.linalg.norm(res.net_force_pN - f_ref.sum(axis=0)) / np.linalg.norm(f_ref.sum(axis=0))
     rate_warp = res.interface_events / t_warp
     rate_ref = events_ref / t_ref
     lines = [
-        f"mesh: level {args.level} icosphere, {surface.n_faces} faces; rays: {res.rays_traced} "
-        f"(2 beams x {args.rays}); max_events {args.max_events}",
-        f"{'engine':<34}{'time (s)':>10}{'events':>10}{'Mevents/s':>12}",
-        f"{'warp_rbc (Warp kernel, cpu)':<34}{t_warp:>10.3f}{res.interface_events:>10d}{rate_warp / 1e6:>12.3f}",
-        f"{'NumPy + trimesh ray, ' + backend:<34}{t_ref:>10.3f}{events_ref:>10d}{rate_ref / 1e6:>12.3f}",
-        f"speed-up per ray-event: {rate_warp / rate_ref:.2f}x; net force agreement {agree:.1e} (relative)",
+        f"mesh: level {args.level} icosphere, {surface.n_faces} faces (convex: {tracer.convex}); rays: "
+        f"{res.rays_traced} (2 beams x {args.rays}); max_events {args.max_events}",
+        f"{'engine':<40}{'time (s)':>10}{'events':>10}{'events/s':>12}",
+        f"{'warp_rbc (Warp kernel, ' + str(tracer.device) + ')':<40}{t_warp:>10.3f}{res.interface_events:>10d}"
+        f"{rate_warp:>12.3e}",
+        f"{'NumPy + trimesh ray, ' + backend:<40}{t_ref:>10.3f}{events_ref:>10d}{rate_ref:>12.3e}",
+        f"{backend + ' first hits only':<40}{t_first:>10.3f}{len(rays):>10d}{len(rays) / t_first:>12.3e}",
+        f"events/s, warp_rbc / NumPy + {backend}: {rate_warp / rate_ref:.2f}; warp_rbc's whole trace / {backend}'s "
+        f"first hits: {t_warp / t_first:.1f}x the time; net force agreement {agree:.1e} (relative)",
     ]
     print("\n".join(lines))
     return 0

@@ -33,11 +33,11 @@ def sphere_intersector(center, radius):
     return intersect
 
 
-def trimesh_intersector(mesh, caster=None):
+def trimesh_intersector(mesh, caster=None, with_weights=False):
     """Nearest hit of rays with a trimesh mesh through ``caster`` (default ``mesh.ray``: embree
-    when ``embreex`` is installed, trimesh's own triangle caster otherwise); besides the hit, the
-    point and the normal, the hit face's three vertex indices and the point's barycentric weights
-    on them (for the vertex forces of :func:`trace`)."""
+    when ``embreex`` is installed, trimesh's own triangle caster otherwise): the hit, the point and
+    the normal; ``with_weights`` adds the hit face's three vertex indices and the point's
+    barycentric weights on them (for the vertex forces of :func:`trace`)."""
     face_normals = np.asarray(mesh.face_normals)
     faces = np.asarray(mesh.faces)
     triangles = np.asarray(mesh.triangles)
@@ -47,12 +47,14 @@ def trimesh_intersector(mesh, caster=None):
         hit = np.zeros(len(o), dtype=bool)
         x = np.zeros_like(o)
         normal = np.zeros_like(o)
-        corners = np.zeros((len(o), 3), dtype=np.int64)
-        weights = np.zeros((len(o), 3))
         tri, ray, loc = caster.intersects_id(o, d, multiple_hits=False, return_locations=True)
         hit[ray] = True
         x[ray] = loc
         normal[ray] = face_normals[tri]
+        if not with_weights:
+            return hit, x, normal
+        corners = np.zeros((len(o), 3), dtype=np.int64)
+        weights = np.zeros((len(o), 3))
         corners[ray] = faces[tri]
         a, b, c = triangles[tri, 0], triangles[tri, 1], triangles[tri, 2]
         n = np.cross(b - a, c - a)
@@ -69,7 +71,8 @@ def trace(intersect, origins, directions, efields, power_mW, n_out, n_in, max_ev
           min_power_fraction=1e-4, offset_um=1e-5, vertex_force_pN=None):
     """Forces (pN) per ray, momentum carried away per ray, dropped power, events — same rules as
     ``kernels/optics.py``: Fresnel s/p split with the E-field, Minkowski flux n·P/c. With an
-    intersector that gives the hit face's vertices and weights (:func:`trimesh_intersector`),
+    intersector that gives the hit face's vertices and weights (:func:`trimesh_intersector` with
+    ``with_weights``),
     each event's force is also added to ``vertex_force_pN`` (V, 3) by the hit's barycentric weights."""
     n_rays = len(power_mW)
     o = np.asarray(origins, float)

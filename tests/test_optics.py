@@ -331,7 +331,7 @@ def test_vertex_forces_match_numpy_reference(shape):
     mesh = trimesh.Trimesh(v, unit.faces, process=False)
     vf_ref = np.zeros_like(v)
     rays = t.rays
-    f_ref, _, _, events = reference_trace(trimesh_intersector(mesh), rays.origins_um, rays.directions, rays.efields,
+    f_ref, _, _, events = reference_trace(trimesh_intersector(mesh, with_weights=True), rays.origins_um, rays.directions, rays.efields,
                                           rays.power_mW, N1, N2, offset_um=t.offset_um, vertex_force_pN=vf_ref)
     assert out.interface_events == events
     scale = N1 * PN_PER_MW * rays.power_mW.sum()
