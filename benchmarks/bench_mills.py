@@ -1,8 +1,8 @@
 """The Mills et al. (2004) bead-stretching ramp: ``scenes/mills_stretch.toml`` at level 4 through 11
-forces (0 to 193 pN) as one continuation (warp_rbc.continuation, each force warm-started from the
-last equilibrium), on one thread of the CPU; wall time of the whole ramp and of each point, FIRE
-steps, and the RMS difference from the published mean diameters at the published forces among
-them.
+forces (0 to 193 pN) as one continuation (warp_rbc.continuation: each force starts from the secant
+through the last two equilibria, FIRE's step estimated on that start), on one thread of the CPU;
+wall and CPU time of the whole ramp, wall time of each point, FIRE steps, and the RMS difference
+from the published mean diameters at the published forces among them.
 
     python benchmarks/bench_mills.py [--level 4] [--set key=value ...] [--out runs/bench_mills]
     python benchmarks/bench_mills.py --compare [--level 3]   # the membrane laws, docs/mills_stretch.png
@@ -117,11 +117,12 @@ def main(argv=None):
     overrides = {**dict(item.split("=", 1) for item in args.set), "cell.mesh_level": args.level or 4}
     run_continuation(SCENE, "loads.0.force_pN", [0.0, 50.0], None,
                      overrides={**overrides, "cell.mesh_level": 2, "solver.max_steps": 40})
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rows = run_continuation(SCENE, "loads.0.force_pN", list(FORCES_PN), args.out, overrides=overrides)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     data = read_stretch_data()
-    print(f"level {args.level}: {len(rows)} forces in {wall:.1f} s wall")
+    print(f"level {args.level}: {len(rows)} forces in {wall:.1f} s wall, {cpu:.1f} s CPU "
+          f"(on a machine shared with other jobs the CPU time is what the ramp costs one core)")
     print("force_pN  axial_um  transverse_um  steps  substeps  wall_s  volume_change")
     err_a, err_t = [], []
     for r in rows:
