@@ -72,17 +72,10 @@ def wait_for(path: Path, proc: subprocess.Popen, timeout_s: float = 60.0) -> Non
 
 
 def stop(proc: subprocess.Popen, how) -> int:
-    """Send ``how`` and wait for the exit status. Known defect (README, "Known limits"): about one
-    SIGINT in eight is not acted on here (the run goes on), so a SIGINT not answered within 5 s
-    is sent once more — what is tested is what an interrupt leaves behind."""
+    """Send ``how`` once and wait for the exit status (an interrupt Python dropped is raised
+    again at the run's next check: warp_rbc.interrupts)."""
     proc.send_signal(how)
-    try:
-        return proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        if how != signal.SIGINT:
-            raise
-        proc.send_signal(how)
-        return proc.wait(timeout=60)
+    return proc.wait(timeout=30)
 
 
 def usd_frames(path: Path) -> list[float]:

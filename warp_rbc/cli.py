@@ -11,13 +11,12 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import signal
 import sys
-import threading
 from pathlib import Path
 
 from . import __version__
 from .errors import InstabilityError, SceneError
+from .interrupts import Terminated, handling_interrupts
 from .scene import Scene, load_scene
 
 DESCRIPTION = """\
@@ -443,14 +442,6 @@ COMMANDS = {"run": cmd_run, "forces": cmd_forces, "sweep": cmd_sweep, "fit": cmd
             "export": cmd_export}
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where the run is, so that it writes its partial summary like an interrupt."""
-
-
-def _on_sigterm(signum, frame):
-    raise Terminated()
-
-
 def _output_error(exc: OSError) -> str:
     where = exc.filename if exc.filename else "an output file"
     what = exc.strerror or str(exc)
@@ -459,11 +450,9 @@ def _output_error(exc: OSError) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return COMMANDS[args.command](args)
+        with handling_interrupts():
+            return COMMANDS[args.command](args)
     except SceneError as exc:
         print(f"warp-rbc: error: {exc}", file=sys.stderr)
         return 2
@@ -478,9 +467,6 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(_output_error(exc), file=sys.stderr)
         return 4
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

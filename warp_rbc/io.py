@@ -21,13 +21,13 @@ import math
 import os
 import re
 import shutil
-import signal
 import socket
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable
+
+from .interrupts import deferred_signals
 
 import numpy as np
 import tomli_w
@@ -58,34 +58,6 @@ def _fill(path: Path, tmp: Path, write: Callable[[Path], None], mode: int) -> No
     finally:
         os.close(fd)
     os.chmod(tmp, mode)  # mkstemp files are private (0600)
-
-
-@contextlib.contextmanager
-def deferred_signals():
-    """SIGINT and SIGTERM held back while the block runs and delivered after it: a block that
-    changes several files (or a recorder's history and its USD frame) is never cut in half.
-
-    The hold is at the Python level — the block's handlers only note a signal, and the old
-    handlers get it once the block is done — because a signal mask holds for one thread alone:
-    the USD library's worker threads would take a process signal the main thread masks, and
-    Python would still raise it in the main thread mid-block. Outside the main thread (where no
-    handler can be set) the block runs as it is."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    held: list[int] = []
-
-    def note(signum, frame):
-        held.append(signum)
-
-    old = {sig: signal.signal(sig, note) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        for sig in dict.fromkeys(held):  # each held signal once, to the handler that was in place
-            signal.raise_signal(sig)
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from . import measures
-from .io import CheckpointFiles, csv_text, deferred_signals, json_text, text_writer
+from .interrupts import deferred_signals
+from .io import CheckpointFiles, csv_text, json_text, text_writer
 from .progress import Progress
 
 #: ``mode_amplitude``: the shape's displacement from rest projected on its displacement at the

@@ -17,6 +17,7 @@ from .build import build_constraint_list, build_solver, build_terms
 from .control import Control
 from .coupling import Stepper, coupling_class
 from .errors import InstabilityError
+from .interrupts import raise_pending
 from .io import OutputFolder, write_resolved_scene
 from .launches import counting_launches
 from .model import Model
@@ -122,7 +123,9 @@ class Simulation:
         return {**measures.extents_um(x, self.smooth_measure), **measures.pull_diameters_um(x, self.pull_axis)}
 
     def record(self, x: np.ndarray, residual: float, energy: float, force: bool = False):
-        """A history row (and USD frame) of the current state; the smooth-fit extents when recorded."""
+        """A history row (and USD frame) of the current state; the smooth-fit extents when recorded.
+        A safe point for an interrupt whose first raise was dropped (warp_rbc.interrupts)."""
+        raise_pending()
         last = self.optics.last if self.optics is not None else None
         return self._rec.row(self.state, x, residual, energy, self.retraces, self.stepper.pressure_Pa(self.state),
                              last.vertex_traction_Pa if last else None, force=force,
