@@ -356,3 +356,21 @@ def test_convex_walk_gives_the_bvh_hits(sphere4):
         assert np.linalg.norm(a.net_force_pN - b.net_force_pN) < 1e-6 * scale
         assert np.linalg.norm(a.net_torque_pN_um - b.net_torque_pN_um) < 1e-6 * scale * 3.86
         assert np.abs(a.vertex_force_pN - b.vertex_force_pN).max() < 1e-5 * np.abs(b.vertex_force_pN).max()
+
+
+def test_face_neighbours_share_the_reversed_edge(sphere4):
+    # The adjacency the convex walk steps on: the face across edge (f_k, f_k+1) holds (f_k+1, f_k).
+    from warp_rbc.optics import face_neighbours
+
+    f = sphere4.faces
+    nb = face_neighbours(f)
+    assert nb.shape == f.shape and nb.min() >= 0
+    for k in range(3):
+        a, b = f[:, k], f[:, (k + 1) % 3]
+        g = f[nb[:, k]]
+        reversed_edge = np.zeros(len(f), dtype=bool)
+        for j in range(3):
+            reversed_edge |= (g[:, j] == b) & (g[:, (j + 1) % 3] == a)
+        assert reversed_edge.all()
+    open_mesh = face_neighbours(f[:-1])  # one face removed: its three neighbours lose an edge partner
+    assert (open_mesh == -1).sum() == 3
