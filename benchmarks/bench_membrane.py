@@ -1,9 +1,14 @@
 """Membrane step speed: Warp kernels vs a vectorized NumPy implementation of the same step.
 
 One step = hookean (St Venant–Kirchhoff CST) forces + conserved-volume force projection + FIRE
-update + volume correction, on icosphere levels 3–6, in vertex-steps per second; then steps and
-wall time to equilibrium of the fire / damped / overdamped integrators on scenes/validate_cos2.toml.
-Run: ``.venv/bin/python benchmarks/bench_membrane.py`` (writes benchmarks/results_membrane.txt).
+update + volume correction, on icosphere levels 3–6, in vertex-steps per second; then the step
+inside a real run (scenes/dual_trap_dynamic.toml: hookean + bending + conserved volume + poles +
+the optical load + FIRE, launches and host work included): steps × vertices / the time spent in
+``Stepper.step``, wall and CPU (this process's thread), with the step replayed as one graph and
+call by call; then steps and wall time to equilibrium of the fire / damped / overdamped
+integrators on scenes/validate_cos2.toml.
+Run: ``.venv/bin/python benchmarks/bench_membrane.py`` (writes benchmarks/results_membrane.txt);
+``--in-run`` runs the in-run figure alone.
 """
 
 from __future__ import annotations
@@ -139,6 +144,59 @@ def bench_step(levels=(3, 4, 5, 6)):
     return rows
 
 
+def bench_in_run(use_graphs: bool, scene: str = "dual_trap_dynamic.toml") -> dict:
+    """One run of ``scene`` (no USD, no plots) with a timer around ``Stepper.step`` and
+    ``Stepper._maybe_reestimate`` (the stability-limit re-estimate): wall and thread-CPU seconds."""
+    sc = wr.load_scene(HERE.parent / "scenes" / scene, overrides={"output.usd": False, "output.plots": False})
+    sim = Simulation(sc)
+    stepper = sim.stepper
+    stepper.use_graphs = use_graphs
+    spent = {"step": [0.0, 0.0], "reestimate": [0.0, 0.0]}
+
+    def timed(fn, key):
+        def call(*args):
+            w0, c0 = time.perf_counter(), time.thread_time()
+            try:
+                return fn(*args)
+            finally:
+                spent[key][0] += time.perf_counter() - w0
+                spent[key][1] += time.thread_time() - c0
+        return call
+
+    stepper.step = timed(stepper.step, "step")
+    stepper._maybe_reestimate = timed(stepper._maybe_reestimate, "reestimate")
+    w0 = time.perf_counter()
+    s = sim.run(quiet=True).summary
+    wall = time.perf_counter() - w0
+    nv = sim.model.n_vertices
+    return {"graphs": use_graphs, "steps": s["steps"], "vertices": nv, "run_wall_s": wall,
+            "step_wall_s": spent["step"][0], "step_cpu_s": spent["step"][1],
+            "reestimate_wall_s": spent["reestimate"][0], "reestimate_cpu_s": spent["reestimate"][1],
+            "major_axis_um": s["major_axis_um"], "z_extent_um": s["z_extent_um"]}
+
+
+def in_run_lines(repeats: int = 2) -> list[str]:
+    """The in-run figure, graphs off and on alternately (``repeats`` runs each, best kept)."""
+    rows = {False: [], True: []}
+    for _ in range(repeats):
+        for g in (False, True):
+            rows[g].append(bench_in_run(g))
+    lines = ["", "The step inside a real run (scenes/dual_trap_dynamic.toml, level 4, hookean + bending + conserved",
+             "volume + poles + optical load + FIRE; time inside Stepper.step, best of "
+             f"{repeats}; the optics and the checks excluded):",
+             f"{'step as':>14} {'steps':>6} {'wall ms/step':>13} {'cpu ms/step':>12} {'v-steps/s (wall)':>17} "
+             f"{'v-steps/s (cpu)':>16} {'re-estimates s (cpu)':>21} {'major axis um':>16}"]
+    for g in (False, True):
+        best = min(rows[g], key=lambda r: r["step_cpu_s"])
+        n, nv = best["steps"], best["vertices"]
+        lines.append(f"{'one graph' if g else 'call by call':>14} {n:>6} {best['step_wall_s'] / n * 1e3:>13.3f} "
+                     f"{best['step_cpu_s'] / n * 1e3:>12.3f} {n * nv / best['step_wall_s']:>17.3e} "
+                     f"{n * nv / best['step_cpu_s']:>16.3e} {best['reestimate_cpu_s']:>21.3f} "
+                     f"{best['major_axis_um']:>16.12f}")
+    lines.append("Target: >= 1e7 vertex-steps/s in the run.")
+    return lines
+
+
 def bench_equilibrium():
     scene = wr.load_scene(HERE.parent / "scenes" / "validate_cos2.toml")
     rows = []
@@ -156,6 +214,9 @@ def bench_equilibrium():
 
 def main():
     warnings.simplefilter("ignore")
+    if "--in-run" in sys.argv[1:]:
+        print("\n".join(in_run_lines()))
+        return 0
     lines = [f"warp_rbc {wr.__version__}, Python {platform.python_version()}, {platform.machine()}, CPU device "
              "(Warp kernels on one thread), float64",
              "", "One step (hookean + conserved volume + FIRE), vertex-steps per second:",
@@ -164,7 +225,9 @@ def main():
     for level, nv, tw, tn in bench_step():
         lines.append(f"{level:>5} {nv:>9} {tw * 1e3:>9.3f} {tn * 1e3:>9.3f} {nv / tw:>15.3e} {nv / tn:>16.3e} "
                      f"{tn / tw:>6.1f}")
-    lines += ["", "Targets: >= 5e6 vertex-steps/s at level >= 4 and >= 5x NumPy.", "",
+    lines += ["", "Targets: >= 5e6 vertex-steps/s at level >= 4 and >= 5x NumPy."]
+    lines += in_run_lines()
+    lines += ["",
               "Equilibrium of scenes/validate_cos2.toml (level 4, hookean + bending, cos² load):",
               f"{'integrator':>11} {'steps':>7} {'wall s':>8} {'converged':>10} {'z extent um':>12} {'sim time s':>11}"]
     _, eq = bench_equilibrium()

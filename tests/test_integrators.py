@@ -52,6 +52,30 @@ def test_power_iteration_matches_a_dense_eigensolve():
     assert est.omega2_max == pytest.approx(lam, rel=1e-3)
 
 
+def test_forward_difference_stiffness_products_on_a_strained_shape():
+    # the re-estimate's K·u by forward differences from f(x): against the central differences,
+    # and u·K·u against the second difference of the energy (the energy kernels, not the forces)
+    from warp_rbc.model import State
+    from warp_rbc.term import forces_of, stiffness_times
+
+    m = Model.build(icosphere(RHO_UM, 2), MembraneSpec(model="hookean", bending_modulus_pN_um=0.2))
+    terms = build_terms(m)
+    x = m.rest_vertices_um * np.array([1.06, 1.0, 0.96])
+    u = np.random.default_rng(1).standard_normal(x.shape)
+    st = State(m, x)
+    central = stiffness_times(st, terms, x, u)
+    forward = stiffness_times(st, terms, x, u, forces_of(st, terms, x))
+    assert np.abs(forward - central).max() < 1e-5 * np.abs(central).max()
+    eps = 1e-4 * m.mean_edge_um
+
+    def energy(y):
+        st.set_positions(y)
+        return sum(t.energy(st) for t in terms)
+
+    second = (energy(x + eps * u) - 2 * energy(x) + energy(x - eps * u)) / eps ** 2
+    assert float(np.vdot(u, forward)) == pytest.approx(second, rel=1e-4)
+
+
 @pytest.mark.parametrize("integrator", ["fire", "damped", "overdamped"])
 def test_explicit_dt_above_the_limit_is_refused(integrator):
     limit = Simulation(_scene(integrator=integrator)).solver.limit_s

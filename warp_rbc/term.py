@@ -69,10 +69,15 @@ def forces_of(state: State, terms, positions_um: np.ndarray) -> np.ndarray:
     return state.forces_pN()
 
 
-def stiffness_times(state: State, terms, positions_um: np.ndarray, du: np.ndarray) -> np.ndarray:
+def stiffness_times(state: State, terms, positions_um: np.ndarray, du: np.ndarray,
+                    f0: np.ndarray | None = None) -> np.ndarray:
     """K·du (pN, (V, 3)), K = −∂f/∂x of ``terms`` at ``positions_um``, by central differences
-    −(f(x + h du) − f(x − h du))/(2h) with h = 1e-6 of the mean edge (1e-3 in float32)."""
+    −(f(x + h du) − f(x − h du))/(2h) with h = 1e-6 of the mean edge (1e-3 in float32); given
+    ``f0`` = f(x), by the forward difference −(f(x + h du) − f0)/h (one force evaluation, not two;
+    float64 only: its O(h) error is then ~1e-6 relative)."""
     m = state.model
     h = m.mean_edge_um * (1e-6 if m.precision == "float64" else 1e-3)
-    plus, minus = forces_of(state, terms, positions_um + h * du), forces_of(state, terms, positions_um - h * du)
-    return -(plus - minus) / (2.0 * h)
+    plus = forces_of(state, terms, positions_um + h * du)
+    if f0 is not None and m.precision == "float64":
+        return -(plus - f0) / h
+    return -(plus - forces_of(state, terms, positions_um - h * du)) / (2.0 * h)

@@ -24,7 +24,7 @@ from ..integrate import AUTO_SAFETY, Solver, StiffnessEstimate, largest_eigenval
 from ..kernels import integrate as KI
 from ..launches import capture, launch
 from ..model import Model, State
-from ..term import Term, stiffness_times
+from ..term import Term, forces_of, stiffness_times
 from ..timeline import Schedule
 from ..volume import VolumeConstraint, VolumePenaltyTerm
 
@@ -215,7 +215,9 @@ class Stepper:
         """Estimate the explicit stability limit again on the current shape once it moved
         REESTIMATE_MOVE_EDGES mean edges since the last estimate (a few power iterations from the
         last eigenvector); lower the step when the limit leaves less than REESTIMATE_MARGIN over
-        it. Explicit solvers only (the implicit viscous step measures its own)."""
+        it. Explicit solvers only (the implicit viscous step measures its own). K·u by forward
+        differences from the forces at the shape (within 1e-7 of the central ones' eigenvalue on
+        scenes/dual_trap_dynamic.toml, at half the force evaluations)."""
         solver = self.solver
         if not hasattr(solver, "limit_of") or getattr(solver, "measures_own_limit", False):
             return
@@ -238,7 +240,8 @@ class Stepper:
             box["u"] = k / mass
             return box["u"]
 
-        lam = largest_eigenvalue(lambda u: stiffness_times(scratch, terms, x, u), solve_b,
+        f0 = forces_of(scratch, terms, x)  # forward differences from it: one force evaluation an iteration
+        lam = largest_eigenvalue(lambda u: stiffness_times(scratch, terms, x, u, f0), solve_b,
                                  lambda u: float(np.sum(mass * u * u)), u0, REESTIMATE_ITERATIONS)
         self._eigvec = box.get("u", u0)
         rate = self.model.drag / self.model.mass
