@@ -7,10 +7,9 @@ settle — an InstabilityError after the stepper's own back-offs (warp_rbc.coupl
 or no convergence within the step budget — is approached again in halves from the last settled
 point (automatic sub-stepping): the step from it is halved on each failure, up to
 ``max_halvings`` times, and kept while the intermediate points settle; then the ramp stops there
-with the cause. The
-measures of every point go to ``sweep.csv``: the swept value, the run's scalar summary keys,
-the axial and transverse diameters along the pull axis (warp_rbc.beads), the volume change, the
-sub-steps taken; the final shapes go to ``sweep_shapes.npz``.
+with the cause. The measures of every point go to ``sweep.csv``: the swept value, the run's
+scalar summary keys, the axial and transverse diameters along the pull axis (warp_rbc.beads), the
+volume change, the sub-steps taken; the final shapes go to ``sweep_shapes.npz``.
 
 ``warp-rbc sweep`` calls :func:`run_continuation`; a script may call it with a scene file or a
 :class:`warp_rbc.scene.Scene`.
