@@ -4,10 +4,13 @@ time of set-up (viscous operator, factorization, stability limit) and of the run
 seconds per wall second, steps, retraces, factorizations and conjugate-gradient iterations,
 where the run's time went (profiled by function), and the fitted recovery time of
 mode_amplitude against η_m/μ. ``--viscosities`` runs the scene once per η_m and prints the
-τ-against-η table (τ of mode_amplitude, of the shape parameter, η_m/μ).
+τ-against-η table (τ of mode_amplitude, of the shape parameter, η_m/μ). ``--compare`` runs the
+scene twice in one process, first with the solve deflated on the rigid motions alone
+(``recycled_steps = 0``, the former Krylov space) and then as shipped (the last
+``viscous.RECYCLED_STEPS`` steps' solutions recycled), and prints both side by side.
 
     python benchmarks/bench_relaxation.py [--scene scenes/relaxation.toml] [--set key=value ...]
-                                          [--profile] [--viscosities 0.35,0.7,1.4]
+                                          [--profile] [--viscosities 0.35,0.7,1.4] [--compare]
 
 Kernels are compiled (or loaded from the cache) by a short warm-up run first, not counted.
 """
@@ -35,12 +38,14 @@ PROFILED = {("viscous.py", "solve"): "implicit solve (CG + back-substitutions)",
             ("base.py", "finish"): "recovery analysis and figure"}
 
 
-def run_once(scene, profile: bool = False):
+def run_once(scene, profile: bool = False, recycled_steps: int | None = None):
     prof = cProfile.Profile() if profile else None
     t0 = time.perf_counter()
     if prof:
         prof.enable()
     sim = Simulation(scene)
+    if recycled_steps is not None:
+        sim.solver.recycled_steps = int(recycled_steps)
     setup = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as out:
         s = sim.run(out_dir=out, quiet=True).summary
@@ -66,6 +71,8 @@ def main(argv=None):
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--profile", action="store_true", help="also print where the run's time went")
     ap.add_argument("--viscosities", help="comma-separated membrane.viscosity_pN_s_per_um values: the τ-η table")
+    ap.add_argument("--recycled-steps", type=int, help="solutions recycled in the solve's deflation (0: rigid motions alone)")
+    ap.add_argument("--compare", action="store_true", help="recycled_steps = 0, then as shipped, side by side")
     args = ap.parse_args(argv)
     overrides = dict(item.split("=", 1) for item in args.set)
     warm = load_scene(args.scene, {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100,
@@ -83,11 +90,20 @@ def main(argv=None):
                   f"{sp.get('tau_s', [float('nan')])[0] * 1e3:.4g} | {ld[0] * 1e3:.4g}-{ld[1] * 1e3:.4g}")
         return
     scene = load_scene(args.scene, overrides)
-    sim, s, setup, total, prof = run_once(scene, args.profile)
+    variants = [("rigid motions alone (recycled_steps = 0)", 0), ("as shipped", None)] if args.compare else \
+        [("recycled_steps = %d" % args.recycled_steps if args.recycled_steps is not None else "as shipped",
+          args.recycled_steps)]
+    for label, recycled in variants:
+        sim, s, setup, total, prof = run_once(scene, args.profile, recycled)
+        report(label, args.scene, scene, sim, s, setup, total, prof)
+
+
+def report(label, scene_path, scene, sim, s, setup, total, prof):
     fit = s.get("relaxation") or {}
     solver = sim.solver.describe()
-    print(f"scene {Path(args.scene).name}: level {scene.cell.mesh_level} ({s['mesh_vertices']} vertices), "
-          f"{s['rays_per_beam']} rays per beam, integrator {s['integrator']}, dt {s['dt_s']:.4g} s")
+    print(f"[{label}] scene {Path(scene_path).name}: level {scene.cell.mesh_level} ({s['mesh_vertices']} vertices), "
+          f"{s['rays_per_beam']} rays per beam, integrator {s['integrator']}, dt {s['dt_s']:.4g} s, "
+          f"{solver.get('recycled_steps')} recycled steps")
     print(f"set-up {setup:.2f} s, run {s['wall_time_s']:.2f} s, total {total:.2f} s")
     print(f"simulated {s['sim_time_s']:.3f} s in {s['steps']} steps, {s['retraces']} retraces: "
           f"{s['sim_time_s'] / total:.3f} simulated s per wall s; optics {s['optics_wall_time_s']:.2f} s; "
@@ -96,11 +112,11 @@ def main(argv=None):
         ld = fit.get("local_decay_range_s", [float("nan")] * 2)
         print(f"recovery tau ({fit['column']}) {fit['tau_s'][0] * 1e3:.2f} +- {fit['tau_err_s'][0] * 1e3:.2f} ms "
               f"(eta_m/mu = {s['retardation_time_s'] * 1e3:.2f} ms), window {fit['window_s'][0]:.3f}-"
-              f"{fit['window_s'][1]:.3f} s, local decay time {ld[0] * 1e3:.1f}-{ld[1] * 1e3:.1f} ms")
+              f"{fit['window_s'][1]:.3f} s, local decay time {ld[0] * 1e3:.1f}-{ld[1] * 1e3:.1f} ms; "
+              f"final major axis {s['major_axis_um']:.5f} um")
     if prof:
         for what, seconds in where_the_time_went(prof):
             print(f"  {what}: {seconds:.2f} s")
-
 
 if __name__ == "__main__":
     main()

@@ -23,8 +23,10 @@ half-implicitly (θ = ½, a Padé (1,1) step on every Kelvin–Voigt mode):
 f the elastic, bending, optical and load forces at x, M the numerical mass (the enclosed fluid's
 × ``solver.mass_scale``; ``overdamped`` takes M = 0), p the interior pressure (the multiplier
 that keeps g·v⁺ = 0, g = ∂V/∂x). The system of the current shape is solved by conjugate
-gradients preconditioned with a sparse LU of the same operator on an earlier shape, factorised
-anew when the solve needs more than REFACTOR_ITERATIONS iterations. Unknowns are the coordinates
+gradients preconditioned with a sparse LU of the same operator on an earlier shape, deflated on
+the current shape's rigid motions and on the last RECYCLED_STEPS steps' solutions (the step's
+velocity turns slowly, so their Galerkin solution holds the soft modes the lagged LU misses),
+factorised anew when the solve needs more than REFACTOR_ITERATIONS iterations. Unknowns are the coordinates
 the pole constraint leaves free. In the floating trap the net optical force follows the trap
 stiffness K_trap (3×3, measured) between retraces and that spring is implicit:
 f_trap = F(x_trace) − K_trap (x̄ − x̄_trace), x̄ the area-weighted centroid.
@@ -68,6 +70,9 @@ CG_TOLERANCE = 1e-6
 REFACTOR_ITERATIONS = 4
 #: conjugate-gradient iterations before a solve gives up and factorises the current operator
 CG_MAX_ITERATIONS = 40
+#: previous steps whose solutions (velocity and volume-gradient response) deflate the solve: the
+#: step's velocity turns slowly, so the Galerkin solution on their span is most of the new one
+RECYCLED_STEPS = 4
 
 
 def retardation_time_s(model: Model) -> float:
@@ -389,6 +394,9 @@ class ViscousSolver(Solver):
         #: relative residual the conjugate-gradient solve stops at
         self.cg_tolerance = CG_TOLERANCE
         self._refactor = False
+        #: steps whose solutions join the rigid motions in the deflation space (0: the rigid motions alone)
+        self.recycled_steps = RECYCLED_STEPS
+        self._recycled: list[np.ndarray] = []
         self._factor(None, model.rest_vertices_um, self.K0)
         limit = self._power_limit(model)
         steps = STEPS_PER_RETARDATION_FLOATING if model.constraints.mode == "trap" else STEPS_PER_RETARDATION
@@ -461,43 +469,52 @@ class ViscousSolver(Solver):
     def solve(self, x: np.ndarray, b: np.ndarray, dt: float) -> np.ndarray:
         """The step's system on the shape ``x`` for the columns of ``b`` (reduced coordinates):
         the factorised operator's solution when K_v does not change with the shape, otherwise
-        conjugate gradients preconditioned by it (deflated on the rigid motions) to
-        ``cg_tolerance``; more than
-        REFACTOR_ITERATIONS iterations mark the operator for factorisation on the next step."""
+        conjugate gradients to ``cg_tolerance``, preconditioned by the factorised operator
+        deflated on the rigid motions and the last ``recycled_steps`` solutions (started from
+        that preconditioner's solution); more than REFACTOR_ITERATIONS iterations mark the
+        operator for factorisation on the next step."""
         self.solves += 1
-        y = self._solve(b)
         if self.rates.constant or self.tau_s == 0:
-            return y
+            return self._solve(b)
         op = self.operator(x, dt)
+        prec = self._deflated(op, x)
+        y = prec(b)
         r = b - op(y)
         bn = np.maximum(np.linalg.norm(b, axis=0), 1e-300)
-        prec = self._deflated(op, x)
-        z = prec(r)
-        p = z.copy()
-        rz = np.sum(r * z, axis=0)
+        p = rz = None
         it = 0
+        # the preconditioner is applied only to a residual that has not converged
         while np.any(np.linalg.norm(r, axis=0) > self.cg_tolerance * bn) and it < CG_MAX_ITERATIONS:
+            z = prec(r)
+            rz_new = np.sum(r * z, axis=0)
+            if p is None:
+                p = z
+            else:
+                beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
+                p = z + beta * p
+            rz = rz_new
             q = op(p)
             pq = np.sum(p * q, axis=0)
             alpha = np.where(pq > 0, rz / np.where(pq > 0, pq, 1.0), 0.0)
             y = y + alpha * p
             r = r - alpha * q
-            z = prec(r)
-            rz_new = np.sum(r * z, axis=0)
-            beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
-            p = z + beta * p
-            rz = rz_new
             it += 1
         self.cg_iterations += it
         if it > REFACTOR_ITERATIONS:
             self._refactor = True
+        if self.recycled_steps > 0:
+            self._recycled = (self._recycled + [y])[-self.recycled_steps:]
         return y
 
     def _deflated(self, op, x: np.ndarray):
-        """The factorised operator as a preconditioner, deflated on the rigid motions of the
-        current shape (translations, rotations ω × x in the free coordinates: the softest modes,
-        which the factorised shape's K_v does not annihilate): z = Q r + (I − QA) P⁻¹ (I − AQ) r,
-        Q = R (RᵀAR)⁻¹ Rᵀ (the balancing preconditioner, symmetric)."""
+        """The factorised operator P as a preconditioner, deflated on a space R: the rigid motions
+        of the current shape (translations, rotations ω × x in the free coordinates), which the
+        factorised shape's K_v does not annihilate, and the solutions of the last
+        ``recycled_steps`` steps (the soft, nearly isometric modes the step's velocity is made
+        of, whose tangent turns with the shape): z = Q r + (I − QA) P⁻¹ (I − AQ) r,
+        Q = R (RᵀAR)⁻¹ Rᵀ (the balancing preconditioner, symmetric; exact on R, so a solution
+        in R costs no iteration). A is symmetric, so Q A y = R (RᵀAR)⁻¹ (AR)ᵀ y needs no product
+        with A beyond AR."""
         xc = x - x.mean(axis=0)
         n = len(x)
         modes = []
@@ -508,19 +525,17 @@ class ViscousSolver(Solver):
             w = np.zeros(3)
             w[d] = 1.0
             modes.append(np.cross(w, xc).ravel())
-        R = self.T.T @ np.stack(modes, axis=1)
-        R, _ = np.linalg.qr(R)
+        R = np.column_stack([self.T.T @ np.stack(modes, axis=1), *self._recycled])
+        R, tri = np.linalg.qr(R / np.maximum(np.linalg.norm(R, axis=0), 1e-300))
+        d = np.abs(np.diag(tri))
+        R = R[:, d > 1e-10 * d.max()]   # a recycled solution already in the span adds nothing
         AR = op(R)
         E = R.T @ AR
         Einv = np.linalg.pinv(0.5 * (E + E.T))
 
-        def q(v):
-            return R @ (Einv @ (R.T @ v))
-
         def apply(r):
-            qr_ = q(r)
             y = self._solve(r - AR @ (Einv @ (R.T @ r)))
-            return qr_ + y - q(op(y))
+            return R @ (Einv @ (R.T @ r - AR.T @ y)) + y
 
         return apply
 
@@ -601,4 +616,5 @@ class ViscousSolver(Solver):
                 "mass_scale": self.mass_scale, "drag_medium_pN_s_per_um": self.drag_medium_pN_s_per_um,
                 "drag_cytosol_pN_s_per_um": self.drag_cytosol_pN_s_per_um,
                 "stiffness_nonzeros": int(self.K0.nnz), "factorizations": self.factorizations,
-                "cg_iterations": self.cg_iterations, "solves": self.solves}
+                "cg_iterations": self.cg_iterations, "solves": self.solves,
+                "recycled_steps": self.recycled_steps}
