@@ -19,7 +19,7 @@ smooth surface is not met twice at one point).
 On a mesh the host has certified convex a ray crosses the surface at most twice, so the face whose
 triangle the ray's line crosses from the side the branch is on is the hit, without a BVH search:
 ``convex_walk`` starts from the face in the direction of a sphere-estimated hit (``radial_faces``,
-a θ–φ table rebuilt each trace) and steps across the edge the line passes outside of, with the
+a cube-map table rebuilt each trace) and steps across the edge the line passes outside of, with the
 watertight ray–triangle test of Woop, Benthin & Wald, JCGT 2(1) 2013 (the one ``wp.mesh_query_ray``
 uses); a walk that does not end within ``WALK_STEPS`` falls back to the BVH query.
 
@@ -86,14 +86,29 @@ def shear_axes(d: wp.vec3):
 
 
 @wp.func
-def radial_seed(grid: wp.array(dtype=wp.int32), n_theta: int, n_phi: int, center_um: wp.vec3, x: wp.vec3):
+def cube_cell(u: wp.vec3, n: int):
+    """The cell of direction ``u`` on a cube map of 6 × n × n cells: the dominant axis and sign
+    pick the cube face, the other two components over the dominant one the cell (no trigonometry)."""
+    k = int(0)
+    if wp.abs(u[1]) > wp.abs(u[k]):
+        k = 1
+    if wp.abs(u[2]) > wp.abs(u[k]):
+        k = 2
+    side = 2 * k
+    if u[k] < 0.0:
+        side += 1
+    big = wp.abs(u[k])
+    s = u[(k + 1) % 3] / big
+    t = u[(k + 2) % 3] / big
+    i = wp.clamp(int((s + 1.0) * (0.5 * float(n))), 0, n - 1)
+    j = wp.clamp(int((t + 1.0) * (0.5 * float(n))), 0, n - 1)
+    return (side * n + i) * n + j
+
+
+@wp.func
+def radial_seed(grid: wp.array(dtype=wp.int32), n_cube: int, center_um: wp.vec3, x: wp.vec3):
     """The face seen from ``center_um`` in the direction of ``x`` (the ``radial_faces`` table)."""
-    u = unit_or(x - center_um, wp.vec3(0.0, 0.0, 1.0))
-    theta = wp.acos(wp.clamp(u[2], -1.0, 1.0))
-    phi = wp.atan2(u[1], u[0])
-    i = wp.clamp(int(theta * (float(n_theta) / 3.14159265)), 0, n_theta - 1)
-    j = wp.clamp(int((phi + 3.14159265) * (float(n_phi) / 6.2831853)), 0, n_phi - 1)
-    return grid[i * n_phi + j]
+    return grid[cube_cell(unit_or(x - center_um, wp.vec3(0.0, 0.0, 1.0)), n_cube)]
 
 
 @wp.func
@@ -173,19 +188,24 @@ def convex_walk(
 def radial_faces(
     mesh: wp.uint64,
     center_um: wp.vec3,
-    n_theta: int,
-    n_phi: int,
+    n_cube: int,
     max_t_um: float,
     grid: wp.array(dtype=wp.int32),
 ):
-    """The face hit from ``center_um`` in the direction of each θ–φ cell centre (0 where none)."""
+    """The face hit from ``center_um`` towards the centre of each cube-map cell (``cube_cell``;
+    0 where none)."""
     tid = wp.tid()
-    i = tid / n_phi
-    j = tid - i * n_phi
-    theta = (float(i) + 0.5) * (3.14159265 / float(n_theta))
-    phi = (float(j) + 0.5) * (6.2831853 / float(n_phi)) - 3.14159265
-    d = wp.vec3(wp.sin(theta) * wp.cos(phi), wp.sin(theta) * wp.sin(phi), wp.cos(theta))
-    q = wp.mesh_query_ray(mesh, center_um, d, max_t_um)
+    side = tid / (n_cube * n_cube)
+    i = (tid / n_cube) % n_cube
+    j = tid % n_cube
+    k = side / 2
+    u = wp.vec3(0.0)
+    u[k] = 1.0
+    if side % 2 == 1:
+        u[k] = -1.0
+    u[(k + 1) % 3] = (float(i) + 0.5) * (2.0 / float(n_cube)) - 1.0
+    u[(k + 2) % 3] = (float(j) + 0.5) * (2.0 / float(n_cube)) - 1.0
+    q = wp.mesh_query_ray(mesh, center_um, wp.normalize(u), max_t_um)
     grid[tid] = 0
     if q.result:
         grid[tid] = q.face
@@ -197,8 +217,7 @@ def convex_query(
     indices: wp.array(dtype=wp.int32),
     neighbours: wp.array(dtype=wp.int32),
     grid: wp.array(dtype=wp.int32),
-    n_theta: int,
-    n_phi: int,
+    n_cube: int,
     center_um: wp.vec3,
     r_mean_um: float,
     r_max_um: float,
@@ -231,7 +250,7 @@ def convex_query(
             t_guess = -b + wp.sqrt(disc)
             if not inside and -b - wp.sqrt(disc) >= 0.0:
                 t_guess = -b - wp.sqrt(disc)
-        seed = radial_seed(grid, n_theta, n_phi, center_um, o + wp.max(t_guess, 0.0) * d)
+        seed = radial_seed(grid, n_cube, center_um, o + wp.max(t_guess, 0.0) * d)
         found, face, t, u, v, normal = convex_walk(points, indices, neighbours, o, d, seed, inside, max_t)
         if found == 1:
             status = 1
@@ -257,8 +276,7 @@ def trace_rays(
     points_um: wp.array(dtype=wp.vec3),
     neighbours: wp.array(dtype=wp.int32),
     grid: wp.array(dtype=wp.int32),
-    n_theta: int,
-    n_phi: int,
+    n_cube: int,
     center_um: wp.vec3,
     r_mean_um: float,
     r_max_um: float,
@@ -276,7 +294,7 @@ def trace_rays(
     dropped power and the number of events. ``convex`` ≠ 0 (the host checked every dihedral) lets
     branches that leave the surface escape without a query and finds hits by ``convex_query``
     (``points_um`` the mesh's points, ``neighbours`` its face adjacency, ``grid`` the
-    ``radial_faces`` table of n_theta × n_phi cells about ``center_um``, ``r_mean_um`` and
+    ``radial_faces`` table of 6 × n_cube² cells about ``center_um``, ``r_mean_um`` and
     ``r_max_um`` the mean and largest vertex distance from it)."""
     tid = wp.tid()
     p0 = ray_power_mW[tid]
@@ -320,7 +338,7 @@ def trace_rays(
         hit_normal = wp.vec3(0.0)
         if convex != 0:
             status, hit_face, hit_t, hit_u, hit_v, hit_normal = convex_query(
-                points_um, indices, neighbours, grid, n_theta, n_phi, center_um, r_mean_um, r_max_um, o, d, inside,
+                points_um, indices, neighbours, grid, n_cube, center_um, r_mean_um, r_max_um, o, d, inside,
                 max_t_um)
             hit = status == 1
         if status < 0:

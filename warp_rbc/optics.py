@@ -21,8 +21,8 @@ from .launches import launch
 from .runtime import init_warp
 
 PN_PER_MW = kern.PN_PER_MW
-#: θ × φ cells of the table of faces seen from the centre, the start of the convex walk
-RADIAL_CELLS = (64, 128)
+#: cells along a cube-map edge of the table of faces seen from the centre (the convex walk's start)
+RADIAL_CUBE = 32
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,7 @@ class OpticalTracer:
         except ValueError:
             self._edges = self._opposite = None  # not closed: never convex
         self._neighbours = wp.array(face_neighbours(self.faces).ravel(), dtype=wp.int32, device=self.device)
-        self._radial = wp.zeros(RADIAL_CELLS[0] * RADIAL_CELLS[1], dtype=wp.int32, device=self.device)
+        self._radial = wp.zeros(6 * RADIAL_CUBE**2, dtype=wp.int32, device=self.device)
         self.offset_um = 1e-4 * mean_edge_length_um(v, self.faces)
         self._rays: RaySet | None = None
         self._ray_reach_um = 0.0
@@ -153,7 +153,7 @@ class OpticalTracer:
         r_um = np.linalg.norm(v - volume_center, axis=1)
         r_mean_um, r_max_um = float(r_um.mean()), float(r_um.max() * (1.0 + 1e-5) + self.offset_um)
         if n and self.convex:
-            launch(kern.radial_faces, len(self._radial), [self._mesh.id, center, *RADIAL_CELLS, self._max_t_um],
+            launch(kern.radial_faces, len(self._radial), [self._mesh.id, center, RADIAL_CUBE, self._max_t_um],
                    self.device, outputs=[self._radial])
         if n:
             launch(
@@ -163,7 +163,7 @@ class OpticalTracer:
                     self._mesh.id, self._indices, self._ray_origin, self._ray_dir, self._ray_efield,
                     self._ray_power, self.n_medium, self.n_cell, self.max_events, self.min_power_fraction,
                     self.offset_um, self._max_t_um, center, int(self.convex),
-                    self._points, self._neighbours, self._radial, *RADIAL_CELLS, center, r_mean_um, r_max_um,
+                    self._points, self._neighbours, self._radial, RADIAL_CUBE, center, r_mean_um, r_max_um,
                 ],
                 self.device,
                 outputs=[
