@@ -1,7 +1,8 @@
 """``dynamic``: time-stepping with the traction recomputed on the moving mesh (docs/physics.md
-§10). Retraced every ``retrace_every`` steps (or when a vertex moved
-``retrace_displacement_fraction`` of an edge), and before settling whenever the shape moved
-since the last trace. A schedule (``[[trap.timeline]]``, ``[[loads.timeline]]``) writes the beams
+§10). Retraced when the dead load's estimated error passes ``solver.retrace_tolerance``
+(warp_rbc.coupling.retrace; every ``retrace_every`` steps until that is measured, or with the
+tolerance 0), or when a vertex moved ``retrace_displacement_fraction`` of an edge where that is
+set, and before settling whenever the shape moved since the last trace. A schedule (``[[trap.timeline]]``, ``[[loads.timeline]]``) writes the beams
 and load scales into the Control step-exactly (its knots fall on step boundaries), and the run
 does not settle before its last point; a floating cell (warp_rbc.coupling.trap) settles only when
 the net optical force is below ``solver.net_force_tolerance`` × n_medium ΣP/c. After the light
@@ -12,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import CHECK_EVERY, Coupling, RelaxInfo
+from .retrace import RetraceRule
 from .trap import FloatingTrap
 
 
@@ -23,6 +25,9 @@ class DynamicCoupling(Coupling):
         self.trap = FloatingTrap(sim.model, sim.optics, sim.control) if sim.scene.constraints.mode == "trap" else None
         self._last_x: np.ndarray | None = None
         self._last_step = 0
+        sv = sim.scene.solver
+        size_um = float(np.ptp(sim.model.rest_vertices_um, axis=0).max())
+        self.rule = RetraceRule(sv.retrace_tolerance, sv.retrace_every, sv.shape_tolerance * size_um)
 
     @property
     def check_every(self) -> int:
@@ -36,12 +41,23 @@ class DynamicCoupling(Coupling):
         # the load of the shape it starts from (the rest shape, or a warm start's)
         self.retrace(sim.state.vertices_um())
         self._last_x, self._last_step = sim.state.vertices_um(), sim.state.step
-        chunk = self.schedule_chunk if self.schedule is not None else None
-        return self.relax(retrace=self._retrace_policy, chunk=chunk)
+        return self.relax(retrace=self._retrace_policy, chunk=self._chunk)
 
-    def retrace(self, x: np.ndarray) -> None:
-        """Retrace on ``x``; a floating cell's trap spring restarts from there."""
+    def _chunk(self, state) -> int:
+        """Steps to the next check: as the retrace rule needs them, and a schedule's next knot."""
+        n = self.rule.steps_to_next_check(self.check_every)
+        return min(n, self.schedule_chunk(state)) if self.schedule is not None else n
+
+    def retrace(self, x: np.ndarray, measure: bool = False) -> None:
+        """Retrace on ``x`` (``measure``: the rule measures the error of the load it replaces;
+        else the load changed, and the rule starts over); a floating cell's trap spring restarts
+        from there."""
+        before = self.sim.optics.last.vertex_force_pN if self.sim.optics.last is not None else None
         super().retrace(x)
+        if measure:
+            self.rule.traced(before, self.sim.optics.last.vertex_force_pN)
+        else:
+            self.rule.reset()
         if self.trap is not None:
             self.trap.recenter(x)
 
@@ -59,19 +75,19 @@ class DynamicCoupling(Coupling):
         if self.trap is not None:  # the trap spring carries the rigid shift between retraces: shape change only
             d = d - d.mean(axis=0)
         moved = float(np.max(np.linalg.norm(d, axis=1)))
+        self.rule.observe(moved, state.step - self._last_step)
         if changed:
             due = True
         elif settled:
-            size = float(np.ptp(sim.model.rest_vertices_um, axis=0).max())
-            due = moved > sv.shape_tolerance * size or (
+            due = moved > self.rule.still_um or (
                 self.trap is not None and sim.optics.net_force_rel(sim.scene.medium.refractive_index)
                 > sv.net_force_tolerance)
         elif sv.retrace_displacement_fraction > 0:
             due = moved > sv.retrace_displacement_fraction * sim.model.mean_edge_um
         else:
-            due = state.step - self._last_step >= sv.retrace_every
+            due = self.rule.due(self.check_every)
         if due:
-            self.retrace(x)
+            self.retrace(x, measure=not changed)
             self._last_x, self._last_step = x, state.step
         ahead = self.schedule is not None and self.scheduled_check(state, x, changed)
         return due or ahead
