@@ -21,6 +21,15 @@ class SignalsInDestructor:
         signal.raise_signal(self.signum)
 
 
+@pytest.fixture(autouse=True)
+def python_sigint_handler():
+    """Python's own SIGINT handler while a test runs (a shell starts background jobs with SIGINT
+    ignored, and Python then keeps it ignored)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 @pytest.fixture
 def dropped(monkeypatch) -> list:
     """The exceptions Python drops ("Exception ignored in ..."), by type."""

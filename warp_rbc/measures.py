@@ -124,8 +124,16 @@ def _refined_extreme(g: np.ndarray, sign: float) -> float:
 def smooth_extents_um(vertices_um: np.ndarray, degree: int = FIT_DEGREE) -> dict:
     """Extents (µm) along x, y, z of the degree-12 real-SH fit of r(θ, φ) about the vertex
     centroid — ``major_axis_um`` (x), ``minor_axis_um`` (y), ``z_extent_um`` — beside the raw
-    vertex extents ``*_vertices_um``, the fit degree and its rms residual ``fit_rms_um``."""
-    v = np.asarray(vertices_um, dtype=np.float64)
+    vertex extents ``*_vertices_um``, the fit degree and its rms residual ``fit_rms_um``. The
+    last few shapes' results are kept (a run measures its rest shape and its first row on the
+    same positions, and every run of a sweep the same rest shape)."""
+    v = np.ascontiguousarray(vertices_um, dtype=np.float64)
+    return dict(_smooth_extents_of(v.tobytes(), v.shape, degree))
+
+
+@lru_cache(maxsize=8)
+def _smooth_extents_of(data: bytes, shape: tuple, degree: int) -> dict:
+    v = np.frombuffer(data, dtype=np.float64).reshape(shape)
     c, coef, deg, rms = fit_radius_sh(v, degree)
     gx, gy, gz = _surface_grid(c, coef, deg)
     ext = [_refined_extreme(g, 1.0) - _refined_extreme(g, -1.0) for g in (gx, gy, gz)]
