@@ -16,12 +16,13 @@ without an event (``consistent_hit``, ``GHOST_BUDGET``); so is a child's hit wit
 ``SAME_POINT`` offsets of the event it came from (the next face of the same vertex or edge: a
 smooth surface is not met twice at one point).
 
-On a mesh the host has certified convex a ray crosses the surface at most twice, so the face whose
-triangle the ray's line crosses from the side the branch is on is the hit, without a BVH search:
-``convex_walk`` starts from the face in the direction of a sphere-estimated hit (``radial_faces``,
-a cube-map table rebuilt each trace) and steps across the edge the line passes outside of, with the
-watertight ray–triangle test of Woop, Benthin & Wald, JCGT 2(1) 2013 (the one ``wp.mesh_query_ray``
-uses); a walk that does not end within ``WALK_STEPS`` falls back to the BVH query.
+On a mesh the host has certified convex a line crosses the surface at most twice, so a face whose
+triangle the ray crosses ahead of its origin, seen from the side the branch is on, is the hit, with
+no BVH search: ``convex_walk`` starts from the face in the direction of a sphere-estimated hit
+(``radial_faces``, a cube-map table rebuilt each trace) and steps across the edge the line passes
+outside of, with the ray–triangle test of Woop, Benthin & Wald, JCGT 2(1) 2013 (the one
+``wp.mesh_query_ray`` uses, without its double-precision retry on an edge); a walk that does not end
+within ``WALK_STEPS`` faces falls back to the BVH query.
 
 Units: µm, mW, pN. ``PN_PER_MW`` = 1 mW / c in pN.
 """
