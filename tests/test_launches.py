@@ -138,3 +138,19 @@ def test_a_term_recorded_anew_is_captured_anew():
     stepper.step(state)
     assert stepper._graph(state) is not first or first is None
     assert stepper._graph(state) is stepper._graph(state)  # and kept while nothing changes
+
+
+def test_the_implicit_viscous_step_is_not_captured():
+    """The viscous solver solves on the host each step: the loop calls it part by part, as before."""
+    from warp_rbc.viscous import ViscousSolver
+
+    sim, stepper = _stepper(base(trap=None, membrane={"viscosity_pN_s_per_um": 0.7},
+                                 solver={"integrator": "overdamped", "max_steps": 20})
+                            | {"loads": [{"kind": "cos2", "amplitude_Pa": 0.05}]})
+    assert isinstance(stepper.solver, ViscousSolver)
+    state = sim.model.state()
+    for c in stepper.constraints:
+        c.refresh(state)
+    stepper.step(state)
+    assert stepper._graph(state) is None and state.step == 1
+    assert np.abs(state.vertices_um() - sim.model.rest_vertices_um).max() > 0  # it stepped
