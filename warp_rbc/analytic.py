@@ -52,10 +52,11 @@ def stiffness_Pa_per_um(n: np.ndarray, radius_um: float, Eh_uN_per_m: float, poi
 _BASIS_CACHE: dict = {}
 
 
-def sph_harm_with_gradient(unit: np.ndarray, degree: int) -> tuple[np.ndarray, np.ndarray]:
-    """Orthonormal real spherical harmonics Y_k at unit vectors (V, K), and their surface gradients
-    ∇_Ω Y_k = ∂θY e_θ + (1/sinθ) ∂φY e_φ as (V, K, 3). Same columns as ``measures.real_sph_harm``.
-    Cached per point set (the rest sphere of a sweep is the same at every point)."""
+def _sh_basis(unit: np.ndarray, degree: int):
+    """Orthonormal real SH Y_k at unit vectors (V, K), the factors of their surface gradients —
+    ∂θY_k and (1/sinθ) ∂φY_k (V, K) — and the unit vectors e_θ, e_φ (V, 3). Same columns as
+    ``measures.real_sph_harm``. Cached per point set (the rest sphere of a sweep is the same at
+    every point)."""
     key = (unit.shape, degree, hash(unit.tobytes()))
     if key in _BASIS_CACHE:
         return _BASIS_CACHE[key]
@@ -68,15 +69,20 @@ def sph_harm_with_gradient(unit: np.ndarray, degree: int) -> tuple[np.ndarray, n
     trig = _trig_part(phi, degree)
     k = np.abs(m)[None, :]
     dtrig = np.where(m[None, :] >= 0, -k * np.sin(k * phi[:, None]), k * np.cos(k * phi[:, None]))
-    y = leg * trig
     e_theta = np.stack([z * np.cos(phi), z * np.sin(phi), -sin_t], axis=1)
     e_phi = np.stack([-np.sin(phi), np.cos(phi), np.zeros_like(phi)], axis=1)
-    grad = (dleg_dtheta * trig)[:, :, None] * e_theta[:, None, :] + \
-        (leg / sin_t[:, None] * dtrig)[:, :, None] * e_phi[:, None, :]
+    basis = (leg * trig, dleg_dtheta * trig, leg / sin_t[:, None] * dtrig, e_theta, e_phi)
     if len(_BASIS_CACHE) >= 2:
         _BASIS_CACHE.pop(next(iter(_BASIS_CACHE)))
-    _BASIS_CACHE[key] = (y, grad)
-    return y, grad
+    _BASIS_CACHE[key] = basis
+    return basis
+
+
+def sph_harm_with_gradient(unit: np.ndarray, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal real spherical harmonics Y_k at unit vectors (V, K), and their surface gradients
+    ∇_Ω Y_k = ∂θY e_θ + (1/sinθ) ∂φY e_φ as (V, K, 3). Same columns as ``measures.real_sph_harm``."""
+    y, d_theta, d_phi, e_theta, e_phi = _sh_basis(unit, degree)
+    return y, d_theta[:, :, None] * e_theta[:, None, :] + d_phi[:, :, None] * e_phi[:, None, :]
 
 
 def sphere_response(rest_vertices_um, vertex_force_pN, radius_um: float, Eh_uN_per_m: float, poisson_ratio: float,
@@ -88,7 +94,7 @@ def sphere_response(rest_vertices_um, vertex_force_pN, radius_um: float, Eh_uN_p
     rel = rest - np.asarray(center_um, dtype=np.float64)
     unit = rel / np.linalg.norm(rel, axis=1)[:, None]
     degree = fit_degree_for(len(rest), degree)
-    basis, grad = sph_harm_with_gradient(unit, degree)
+    basis, d_theta, d_phi, e_theta, e_phi = _sh_basis(unit, degree)
     f_normal = np.einsum("ij,ij->i", np.asarray(vertex_force_pN, dtype=np.float64), unit)
     p = basis.T @ f_normal / radius_um**2  # Pa
     n = degree_of_columns(degree)
@@ -102,7 +108,7 @@ def sphere_response(rest_vertices_um, vertex_force_pN, radius_um: float, Eh_uN_p
     phi = np.where(tangential, alpha * membrane * w, 0.0)
 
     w_v = basis @ w
-    u_v = np.einsum("vkc,k->vc", grad, phi)
+    u_v = (d_theta @ phi)[:, None] * e_theta + (d_phi @ phi)[:, None] * e_phi  # ∇_Ω Σ φ_k Y_k
     tail = np.sqrt(np.cumsum((w**2)[::-1])[::-1])  # tail[k] = ‖w_k, w_k+1, …‖
     norm = tail[0] if tail[0] > 0 else 1.0
     beyond = np.append(tail, 0.0)[(np.arange(degree + 1) + 1) ** 2]  # ‖w above degree N‖
