@@ -39,7 +39,7 @@ shape_tolerance = 1e-30
 [output]
 plots = {plots}
 usd = true
-frame_every = 100
+frame_every = 20
 checkpoint_every = 1
 """
 
@@ -215,7 +215,9 @@ def test_legal_scenes_that_never_settle_stop_with_their_reason(monkeypatch, key,
 
 
 def test_poisson_ratio_near_one_settles():
-    s = run_scene({**SMALL, "membrane.poisson_ratio": 0.7})
+    # 2 × 5 000 rays: at 2 × 2 000 this level-2 run settles or hovers in the ray-sampling band by
+    # chance (README, "Known limits"), with ν = 0.5 as with 0.7
+    s = run_scene({**SMALL, "trap.rays_per_beam": 5000, "membrane.poisson_ratio": 0.7})
     assert s["converged"] and s["stopped"] == "converged" and s["steps"] < 2000
 
 
@@ -245,7 +247,7 @@ def test_an_instability_leaves_a_partial_summary_that_agrees(tmp_path, monkeypat
 
     monkeypatch.setattr(Stepper, "check_health", failing)
     scene = tmp_path / "s.toml"
-    scene.write_text(SMALL_SCENE.format(plots="false").replace("frame_every = 100", "frame_every = 20"))
+    scene.write_text(SMALL_SCENE.format(plots="false"))
     out = tmp_path / "out"
     assert main(["run", str(scene), "--out", str(out), "--quiet"]) == 3
     err = capsys.readouterr().err.strip().splitlines()
