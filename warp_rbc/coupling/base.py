@@ -37,7 +37,7 @@ MAX_BACKOFFS = 6
 REESTIMATE_MOVE_EDGES = 0.1
 REESTIMATE_MARGIN = 1.4
 #: power iterations of a re-estimate, warm-started from the last eigenvector
-REESTIMATE_ITERATIONS = 8
+REESTIMATE_ITERATIONS = 4
 #: steps between checks of health, residual and shape
 CHECK_EVERY = 20
 #: a relaxation without a schedule stops as stalled when its residual has not fallen below
