@@ -37,18 +37,27 @@ def _main_thread() -> bool:
 
 
 @contextlib.contextmanager
+def _signal_handlers(handler):
+    """``handler`` for SIGINT and SIGTERM while the block runs, the old handlers after it."""
+    old = {sig: signal.signal(sig, handler) for sig in SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, previous in old.items():
+            signal.signal(sig, previous)
+
+
+@contextlib.contextmanager
 def handling_interrupts():
     """The command line's handlers for SIGINT and SIGTERM while the block runs (main thread only;
     elsewhere the block runs as it is); the old handlers and no pending signal after it."""
     if not _main_thread():
         yield
         return
-    old = {sig: signal.signal(sig, _on_signal) for sig in SIGNALS}
     try:
-        yield
+        with _signal_handlers(_on_signal):
+            yield
     finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
         _pending.clear()
 
 
@@ -72,15 +81,9 @@ def deferred_signals():
         yield
         return
     held: list[int] = []
-
-    def note(signum, frame):
-        held.append(signum)
-
-    old = {sig: signal.signal(sig, note) for sig in SIGNALS}
     try:
-        yield
+        with _signal_handlers(lambda signum, frame: held.append(signum)):
+            yield
     finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
         for sig in dict.fromkeys(held):  # each held signal once, to the handler that was in place
             signal.raise_signal(sig)
