@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from warp_rbc.geometry import icosphere, signed_volume_um3
-from warp_rbc.measures import (area_um2, fit_degree_for, force_residual, legendre_amplitudes, real_sph_harm,
-                               smooth_extents_um, volume_um3)
+from warp_rbc.measures import (area_um2, fit_degree_for, fit_radius_sh, force_residual, legendre_amplitudes,
+                               real_sph_harm, smooth_extents_um, volume_um3)
 
 
 @pytest.mark.parametrize("level", [3, 5])
@@ -75,3 +75,48 @@ def test_volume_area_residual_helpers():
     f = np.zeros((5, 3))
     f[2] = [3.0, 4.0, 0.0]
     assert force_residual(f, 2.0, 0.5) == pytest.approx(5.0)
+
+
+def full_grid_extents(center, coef, degree, n_theta=361, n_phi=720):
+    """The extents of the fitted surface the plain way: every coordinate on the whole (θ, φ)
+    grid from real_sph_harm, each extreme refined by a parabola through its grid neighbours."""
+    theta = np.linspace(0.0, np.pi, n_theta)
+    phi = np.linspace(-np.pi, np.pi, n_phi, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    r = (real_sph_harm(t.ravel(), p.ravel(), degree) @ coef).reshape(t.shape)
+    out = []
+    for g in (center[0] + r * np.sin(t) * np.cos(p), center[1] + r * np.sin(t) * np.sin(p),
+              center[2] + r * np.cos(t)):
+        ends = []
+        for sign in (1.0, -1.0):
+            h = sign * g
+            i, j = np.unravel_index(np.argmax(h), h.shape)
+            best, corr = h[i, j], 0.0
+            pairs = [(h[i, (j - 1) % n_phi], h[i, (j + 1) % n_phi])]
+            if 0 < i < n_theta - 1:
+                pairs.append((h[i - 1, j], h[i + 1, j]))
+            for a, b in pairs:
+                if a - 2 * best + b < 0:
+                    corr += -0.125 * (b - a) ** 2 / (a - 2 * best + b)
+            ends.append(sign * (best + corr))
+        out.append(ends[0] - ends[1])
+    return np.array(out)
+
+
+def test_smooth_extents_search_the_grid_as_a_full_evaluation_would():
+    # measures evaluates the grid only around the coarse extremes: the same extents as the
+    # whole grid, on tilted, bumped and axisymmetric shapes (the poles' rows among them)
+    rng = np.random.default_rng(3)
+    base = icosphere(3.5, 4).vertices_um
+    shapes = [base * [1.1, 1.0, 0.9], base * [1.0, 1.0, 1.2]]
+    for _ in range(6):
+        v = base @ (np.eye(3) + 0.15 * rng.standard_normal((3, 3))).T
+        u = v / np.linalg.norm(v, axis=1)[:, None]
+        bumps = sum(0.1 * rng.standard_normal() * np.exp(-8 * (1 - u @ (d / np.linalg.norm(d))))
+                    for d in rng.standard_normal((4, 3)))
+        shapes.append(v * (1 + bumps)[:, None] + rng.standard_normal(3))
+    for v in shapes:
+        center, coef, degree, _ = fit_radius_sh(v)
+        ext = smooth_extents_um(v)
+        got = [ext["major_axis_um"], ext["minor_axis_um"], ext["z_extent_um"]]
+        np.testing.assert_allclose(got, full_grid_extents(center, coef, degree), rtol=0, atol=1e-9)

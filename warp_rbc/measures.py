@@ -41,20 +41,25 @@ def legendre_factors(theta: np.ndarray, degree: int, derivative: bool = False):
     z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
     p = special.assoc_legendre_p_all(degree, degree, z, norm=True, diff_n=1 if derivative else 0)
     scale = np.where(m == 0, 1.0, np.sqrt(2.0) * (-1.0) ** np.abs(m))
-    y = p[0][l, np.abs(m), :].T / np.sqrt(2.0 * np.pi) * scale[None, :]
+    rows = l * (2 * degree + 1) + np.abs(m)  # (l, |m|) of each column in the (l, m, z) table, flattened
+
+    def columns(table):  # the (K, N) rows, gathered contiguously
+        return table.reshape(len(table) * table.shape[1], -1)[rows]
+
+    y = (columns(p[0]) / np.sqrt(2.0 * np.pi) * scale[:, None]).T
     if not derivative:
         return y
     sin_t = np.sqrt(1.0 - z * z)
-    return y, -(p[1][l, np.abs(m), :].T * sin_t[:, None]) / np.sqrt(2.0 * np.pi) * scale[None, :]
+    return y, (-(columns(p[1]) * sin_t[None, :]) / np.sqrt(2.0 * np.pi) * scale[:, None]).T
 
 
 def _trig_part(phi: np.ndarray, degree: int) -> np.ndarray:
     """(N, K): cos(mφ) for m ≥ 0, sin(|m|φ) for m < 0."""
     _, m = _lm(degree)
     k = np.arange(degree + 1)
-    c = np.cos(phi[:, None] * k[None, :])
-    sn = np.sin(phi[:, None] * k[None, :])
-    return np.where(m[None, :] >= 0, c[:, np.abs(m)], sn[:, np.abs(m)])
+    kphi = phi[:, None] * k[None, :]
+    both = np.concatenate([np.cos(kphi), np.sin(kphi)], axis=1)  # cos(kφ), then sin(kφ)
+    return both[:, np.where(m >= 0, m, degree + 1 - m)]
 
 
 def real_sph_harm(theta: np.ndarray, phi: np.ndarray, degree: int) -> np.ndarray:
@@ -94,31 +99,63 @@ def _grid(degree: int, n_theta: int, n_phi: int):
     return theta, phi, lp, onehot, trig_m
 
 
-def _surface_grid(center, coef, degree, n_theta=361, n_phi=720):
+#: the extremes are looked for on every COARSE-th line of the (θ, φ) grid first, then on the full
+#: grid within WINDOW lines of the coarse one (the whole grid where the peak leaves that window)
+COARSE, WINDOW = 4, 8
+
+
+def _grid_extents(center, coef, degree, n_theta=361, n_phi=720) -> list[float]:
+    """The extents along x, y, z of the fitted surface r(θ, φ): the largest minus the smallest
+    value of each coordinate on a 361 × 720 (θ, φ) grid, each refined by a parabola through its
+    grid neighbours in θ and φ. The grid is evaluated only around the extremes of its every
+    COARSE-th line (the same grid points: the same extremes unless two peaks differ by less than
+    the coarse lines resolve)."""
     theta, phi, lp, onehot, trig_m = _grid(degree, n_theta, n_phi)
-    r = ((lp * coef[None, :]) @ onehot) @ trig_m     # (nθ, nφ)
-    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
-    return (center[0] + r * st * np.cos(phi)[None, :], center[1] + r * st * np.sin(phi)[None, :],
-            center[2] + r * ct * np.ones_like(phi)[None, :])
+    a = (lp * coef[None, :]) @ onehot  # (nθ, 2L+1): r = a @ trig_m
 
+    def coordinate(axis, ii, jj):
+        r = a[ii] @ trig_m[:, jj]
+        if axis == 2:
+            return center[2] + r * np.cos(theta[ii])[:, None] * np.ones(len(jj))[None, :]
+        trig = np.cos(phi[jj]) if axis == 0 else np.sin(phi[jj])
+        return center[axis] + r * np.sin(theta[ii])[:, None] * trig[None, :]
 
-def _refined_extreme(g: np.ndarray, sign: float) -> float:
-    """Max of sign·g on a (θ, φ-periodic) grid, refined by a parabola through neighbours in each direction."""
-    h = sign * g
-    i, j = np.unravel_index(np.argmax(h), h.shape)
-    best = h[i, j]
-    corr = 0.0
-    if 0 < i < h.shape[0] - 1:
-        a, b = h[i - 1, j], h[i + 1, j]
-        den = a - 2 * best + b
-        if den < 0:
-            corr += -0.125 * (b - a) ** 2 / den
-    jm, jp = (j - 1) % h.shape[1], (j + 1) % h.shape[1]
-    a, b = h[i, jm], h[i, jp]
-    den = a - 2 * best + b
-    if den < 0:
-        corr += -0.125 * (b - a) ** 2 / den
-    return sign * (best + corr)
+    def peak(axis, sign, i0, j0, half):
+        """The refined largest sign·coordinate within ``half`` lines of grid point (i0, j0);
+        None when it lies on the window's edge (off the grid's poles)."""
+        ii = np.arange(max(i0 - half, 0), min(i0 + half, n_theta - 1) + 1)
+        jj = (j0 + np.arange(-half, half + 1)) % n_phi
+        w = sign * coordinate(axis, ii, jj)
+        k, m = np.unravel_index(np.argmax(w), w.shape)
+        pole = ii[k] in (0, n_theta - 1)
+        if pole:  # the whole row of the pole (its values differ by round-off alone)
+            row = sign * coordinate(axis, ii[k:k + 1], np.arange(n_phi))[0]
+            m = int(np.argmax(row))
+            w, k, m = row[None, (m + np.arange(-1, 2)) % n_phi], 0, 1
+        elif not (0 < k < len(ii) - 1 and 0 < m < len(jj) - 1):
+            return None
+        best, corr = w[k, m], 0.0
+        for lo, hi in ([] if pole else [(w[k - 1, m], w[k + 1, m])]) + [(w[k, m - 1], w[k, m + 1])]:
+            den = lo - 2 * best + hi
+            if den < 0:
+                corr += -0.125 * (hi - lo) ** 2 / den
+        return sign * (best + corr)
+
+    coarse_i, coarse_j = np.arange(0, n_theta, COARSE), np.arange(0, n_phi, COARSE)
+    out = []
+    for axis in range(3):
+        g = coordinate(axis, coarse_i, coarse_j)
+        ends = []
+        for sign in (1.0, -1.0):
+            i, j = np.unravel_index(np.argmax(sign * g), g.shape)
+            end = peak(axis, sign, coarse_i[i], coarse_j[j], WINDOW)
+            if end is None:  # the peak leaves the window: the whole grid, then around its peak
+                full = sign * coordinate(axis, np.arange(n_theta), np.arange(n_phi))
+                i, j = np.unravel_index(np.argmax(full), full.shape)
+                end = peak(axis, sign, i, j, 1)
+            ends.append(end)
+        out.append(ends[0] - ends[1])
+    return out
 
 
 def smooth_extents_um(vertices_um: np.ndarray, degree: int = FIT_DEGREE) -> dict:
@@ -135,8 +172,7 @@ def smooth_extents_um(vertices_um: np.ndarray, degree: int = FIT_DEGREE) -> dict
 def _smooth_extents_of(data: bytes, shape: tuple, degree: int) -> dict:
     v = np.frombuffer(data, dtype=np.float64).reshape(shape)
     c, coef, deg, rms = fit_radius_sh(v, degree)
-    gx, gy, gz = _surface_grid(c, coef, deg)
-    ext = [_refined_extreme(g, 1.0) - _refined_extreme(g, -1.0) for g in (gx, gy, gz)]
+    ext = _grid_extents(c, coef, deg)
     raw = v.max(axis=0) - v.min(axis=0)
     return {
         "major_axis_um": float(ext[0]), "minor_axis_um": float(ext[1]), "z_extent_um": float(ext[2]),
