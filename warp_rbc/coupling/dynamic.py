@@ -1,8 +1,9 @@
 """``dynamic``: time-stepping with the traction recomputed on the moving mesh (docs/physics.md
-§10). Retraced when the dead load's estimated error passes ``solver.retrace_tolerance``
-(warp_rbc.coupling.retrace; every ``retrace_every`` steps until that is measured, or with the
-tolerance 0), or when a vertex moved ``retrace_displacement_fraction`` of an edge where that is
-set, and before settling whenever the shape moved since the last trace. A schedule (``[[trap.timeline]]``, ``[[loads.timeline]]``) writes the beams
+§10). Retraced every ``retrace_every`` steps, sooner when the held load's estimated error would
+pass ``solver.retrace_tolerance`` (warp_rbc.coupling.retrace), or when a vertex moved
+``retrace_displacement_fraction`` of an edge where that is set; never while the shape stands
+still, and before settling whenever it moved since the last trace. A schedule
+(``[[trap.timeline]]``, ``[[loads.timeline]]``) writes the beams
 and load scales into the Control step-exactly (its knots fall on step boundaries), and the run
 does not settle before its last point; a floating cell (warp_rbc.coupling.trap) settles only when
 the net optical force is below ``solver.net_force_tolerance`` × n_medium ΣP/c. After the light
@@ -85,7 +86,7 @@ class DynamicCoupling(Coupling):
         elif sv.retrace_displacement_fraction > 0:
             due = moved > sv.retrace_displacement_fraction * sim.model.mean_edge_um
         else:
-            due = self.rule.due(self.check_every)
+            due = self.rule.due()
         if due:
             self.retrace(x, measure=not changed)
             self._last_x, self._last_step = x, state.step

@@ -1,18 +1,17 @@
-"""When the dynamic mode retraces (docs/physics.md §10).
+"""When the dynamic mode retraces (docs/physics.md §10.4).
 
 Between traces the light is a dead load; the error that makes is what a fresh trace would change,
 e = ‖F_new − F_old‖ / ‖F_new‖ (F: the optical vertex forces, pN). For the small motions between
 traces e grows in proportion to the largest vertex displacement since the last trace, δ (µm):
 e ≈ s·δ, with the sensitivity s (1/µm) measured at each retrace as e/δ (the larger of the last
 two, for a conservative estimate). The rule retraces at a check when s·δ, extrapolated to the
-next check at the present rate of motion (the fastest of the last check interval's, the mean
+next step at the present rate of motion (the fastest of the last check interval's, the mean
 since the trace, and the last interval between traces': the motion accelerates as an
-equilibrium search picks up speed), would pass ``solver.retrace_tolerance``; the checks come
-closer, down to every step, as s·δ nears it; and it retraces at the
-latest every ``solver.retrace_every`` steps (with the tolerance 0, the cadence alone). While s is
-unmeasured (after the first trace, and again after the beams change) the first check at which
-the shape moved retraces, to measure it. A shape that no longer moves (δ at most ``still_um``,
-the settling threshold) is not retraced."""
+equilibrium search picks up speed), would pass ``solver.retrace_tolerance``, the checks coming
+closer, down to every step, as s·δ nears it; and at the latest every ``solver.retrace_every``
+steps (with the tolerance 0, the cadence alone). While s is unmeasured (after the first trace,
+and again after the beams change) the next step's check retraces, to measure it. A shape that no
+longer moves (δ at most ``still_um``, the settling threshold) is not retraced."""
 
 from __future__ import annotations
 
@@ -50,7 +49,7 @@ class RetraceRule:
     def _predicted(self, steps_ahead: int) -> float:
         return self.sensitivity_per_um * (self._moved_um + steps_ahead * self._rate_um_per_step)
 
-    def due(self, check_every: int) -> bool:
+    def due(self) -> bool:
         """Retrace at this check (after :meth:`observe`)?"""
         if self._moved_um <= self.still_um or self._steps <= 0:
             return False
@@ -60,24 +59,20 @@ class RetraceRule:
             return False
         if self.sensitivity_per_um is None:  # measure it at the first check the shape moved
             return True
-        return self._predicted(self._shortest(check_every)) > self.tolerance
+        return self._predicted(1) > self.tolerance
 
     def steps_to_next_check(self, check_every: int) -> int:
         """``check_every``, or fewer (down to one) when the predicted s·δ reaches the
         tolerance sooner: the checks come as often as the rule needs them."""
         if self.tolerance <= 0:
             return check_every
-        if self.sensitivity_per_um is None:  # the first check measures it: soon
-            return self._shortest(check_every)
+        if self.sensitivity_per_um is None:  # the next check measures it
+            return 1
         per_step = self.sensitivity_per_um * self._rate_um_per_step
         if per_step <= 0:
             return check_every
         n = (self.tolerance - self._predicted(0)) / per_step
-        return int(np.clip(n, self._shortest(check_every), check_every))
-
-    @staticmethod
-    def _shortest(check_every: int) -> int:
-        return 1
+        return int(np.clip(n, 1, check_every))
 
     def traced(self, before_pN: np.ndarray | None, after_pN: np.ndarray) -> None:
         """At a retrace (after :meth:`observe`): measure e and s from the forces before and after."""
