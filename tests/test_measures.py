@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from warp_rbc.geometry import icosphere, signed_volume_um3
-from warp_rbc.measures import (area_um2, fit_degree_for, fit_radius_sh, force_residual, legendre_amplitudes,
-                               real_sph_harm, smooth_extents_um, volume_um3)
+from warp_rbc.measures import (_trig_part, area_um2, fit_degree_for, fit_radius_sh, force_residual,
+                               legendre_amplitudes, legendre_factors, real_sph_harm, smooth_extents_um,
+                               volume_um3)
 
 
 @pytest.mark.parametrize("level", [3, 5])
@@ -79,11 +80,12 @@ def test_volume_area_residual_helpers():
 
 def full_grid_extents(center, coef, degree, n_theta=361, n_phi=720):
     """The extents of the fitted surface the plain way: every coordinate on the whole (θ, φ)
-    grid from real_sph_harm, each extreme refined by a parabola through its grid neighbours."""
+    grid (r = Σ_k c_k Θ_k(θ) Φ_k(φ), the real harmonics' two factors), each extreme refined by a
+    parabola through its grid neighbours."""
     theta = np.linspace(0.0, np.pi, n_theta)
     phi = np.linspace(-np.pi, np.pi, n_phi, endpoint=False)
     t, p = np.meshgrid(theta, phi, indexing="ij")
-    r = (real_sph_harm(t.ravel(), p.ravel(), degree) @ coef).reshape(t.shape)
+    r = (legendre_factors(theta, degree) * coef[None, :]) @ _trig_part(phi, degree).T
     out = []
     for g in (center[0] + r * np.sin(t) * np.cos(p), center[1] + r * np.sin(t) * np.sin(p),
               center[2] + r * np.cos(t)):
