@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from warp_rbc.band_cholesky import BandCholesky, band_order, bandwidth
+from warp_rbc.band_cholesky import MIN_BLOCK, BandCholesky, band_order, bandwidth
 from warp_rbc.build import build_terms
 from warp_rbc.geometry import icosphere
 from warp_rbc.model import Model
@@ -48,3 +48,38 @@ def test_a_matrix_that_is_not_positive_definite_is_refused():
     a[5, 5] = -1.0
     with pytest.raises(np.linalg.LinAlgError, match="not positive definite"):
         BandCholesky(a.tocsr())
+
+
+def test_the_panels_hold_every_non_zero_and_the_triangles_half():
+    """The column panels of a lower-triangular block, an upper-triangular one and an upper
+    trapezoid (the last block row), reassembled, are the block exactly; a triangle's panels hold
+    (PANELS + 1)/(2 PANELS) of it, to a row per panel."""
+    from warp_rbc.band_cholesky import PANELS, _panels
+
+    rng = np.random.default_rng(2)
+    n = 200
+    for block in (np.tril(rng.standard_normal((n, n))), np.triu(rng.standard_normal((n, n))),
+                  np.triu(rng.standard_normal((70, n)))):
+        full = np.zeros_like(block)
+        held = 0
+        for c0, c1, r0, r1, p in _panels(block):
+            full[r0:r1, c0:c1] = p
+            held += p.size
+        assert np.array_equal(full, block)
+        if block.shape[0] == n:
+            assert held <= (PANELS + 1) / (2 * PANELS) * n * n + PANELS * n
+
+
+def test_several_columns_and_blocks_wider_than_the_band():
+    """Three right-hand sides, on the operator and on a pentadiagonal matrix (band 2, blocks of
+    MIN_BLOCK: the coupling blocks mostly zero rows), against the dense solve."""
+    n = 300
+    five = sp.diags([np.full(n - 2, -0.5), np.full(n - 1, -1.0), np.full(n, 4.0), np.full(n - 1, -1.0),
+                     np.full(n - 2, -0.5)], [-2, -1, 0, 1, 2]).tocsr()
+    for operator, blocks in ((five, -(-n // MIN_BLOCK)), (_operator(), None)):
+        f = BandCholesky(operator)
+        if blocks is not None:
+            assert f.bandwidth == 2 and len(f.starts) - 1 == blocks
+        b = np.random.default_rng(3).standard_normal((operator.shape[0], 3))
+        ref = np.linalg.solve(operator.toarray(), b)
+        assert np.abs(f.solve(b) - ref).max() < 1e-10 * np.abs(ref).max()

@@ -11,6 +11,12 @@ explicitly: a product reads them faster than a triangular solve does):
 
     y_i = L_i⁻¹ (b_i − M_{i−1} y_{i−1}),   x_i = L_i⁻ᵀ (y_i − M_iᵀ x_{i+1}).
 
+Both kinds of block are triangular — L_i⁻¹ lower; M_i upper, as A_{i+1,i} is when the block is
+at least b wide (a row of block i+1 reaches b columns back) and L_i⁻ᵀ is — so each is held as
+PANELS column panels, each cut to its rows that hold a non-zero: a sweep reads about
+(PANELS + 1)/(2 PANELS) of the full blocks (a solve is bound by the bytes it reads), the zeros
+left out are exact, and the products are the same up to the order of the sums.
+
 The factor is computed in float64; ``dtype`` float32 keeps a float32 copy of it for the solves
 (half the memory a sweep reads), for use as a preconditioner.
 """
@@ -24,6 +30,9 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 #: smallest block (a narrower band is grouped into blocks this wide: fewer, larger products)
 MIN_BLOCK = 64
+#: column panels each block is held in (its all-zero rows left out of each): 4 reads 5/8 of a
+#: triangular block, in 4 products
+PANELS = 4
 
 
 def bandwidth(a: sp.spmatrix, order: np.ndarray) -> int:
@@ -54,7 +63,7 @@ class BandCholesky:
         ap = a[self.order][:, self.order].tocsr()
         s = self.starts
         nb = len(s) - 1
-        self._inv, self._below = [], []  # L_i⁻¹ and M_i = L_{i+1,i}
+        self._inv, self._below = [], []  # L_i⁻¹ and M_i = L_{i+1,i}, as column panels (_panels)
         schur = ap[s[0]:s[1], s[0]:s[1]].toarray()
         for i in range(nb):
             try:
@@ -65,30 +74,52 @@ class BandCholesky:
             if info != 0:
                 raise np.linalg.LinAlgError(f"singular Cholesky block {i} of {nb}")
             inv = np.tril(inv)
-            self._inv.append(inv.astype(dtype))
+            self._inv.append(_panels(inv.astype(dtype)))
             if i + 1 < nb:
                 m = ap[s[i + 1]:s[i + 2], s[i]:s[i + 1]].toarray() @ inv.T
-                self._below.append(m.astype(dtype))
+                self._below.append(_panels(m.astype(dtype)))
                 schur = ap[s[i + 1]:s[i + 2], s[i + 1]:s[i + 2]].toarray() - m @ m.T
         self.dtype = np.dtype(dtype)
         self.shape = (n, n)
         #: entries held (the blocks), for the memory it takes
-        self.stored = int(sum(b.size for b in self._inv) + sum(b.size for b in self._below))
+        self.stored = int(sum(p.size for blk in self._inv + self._below for *_, p in blk))
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """A⁻¹ b (float64, the shape of ``b``: (n,) or (n, k))."""
         s, inv, below = self.starts, self._inv, self._below
         y = np.asarray(b, dtype=np.float64)[self.order].astype(self.dtype)
-        for i in range(len(inv)):
+        for i in range(len(inv)):  # y_i = L_i⁻¹ (b_i − M_{i−1} y_{i−1})
             r = y[s[i]:s[i + 1]]
             if i > 0:
-                r = r - below[i - 1] @ y[s[i - 1]:s[i]]
-            y[s[i]:s[i + 1]] = inv[i] @ r
-        for i in reversed(range(len(inv))):
+                prev = y[s[i - 1]:s[i]]
+                for c0, c1, r0, r1, p in below[i - 1]:
+                    r[r0:r1] -= p @ prev[c0:c1]
+            out = np.zeros_like(r)
+            for c0, c1, r0, r1, p in inv[i]:
+                out[r0:r1] += p @ r[c0:c1]
+            r[...] = out
+        for i in reversed(range(len(inv))):  # x_i = L_i⁻ᵀ (y_i − M_iᵀ x_{i+1})
             r = y[s[i]:s[i + 1]]
             if i + 1 < len(inv):
-                r = r - below[i].T @ y[s[i + 1]:s[i + 2]]
-            y[s[i]:s[i + 1]] = inv[i].T @ r
+                nxt = y[s[i + 1]:s[i + 2]]
+                for c0, c1, r0, r1, p in below[i]:
+                    r[c0:c1] -= p.T @ nxt[r0:r1]
+            out = np.empty_like(r)
+            for c0, c1, r0, r1, p in inv[i]:
+                out[c0:c1] = p.T @ r[r0:r1]
+            r[...] = out
         x = np.empty(y.shape, dtype=np.float64)
         x[self.order] = y
         return x
+
+
+def _panels(block: np.ndarray, count: int | None = None) -> list[tuple[int, int, int, int, np.ndarray]]:
+    """``block`` as ``count`` (default PANELS) column panels (c0, c1, r0, r1, block[r0:r1, c0:c1]),
+    [r0, r1) the rows of the panel that hold a non-zero (an all-zero panel keeps one row)."""
+    edges = np.unique(np.linspace(0, block.shape[1], (count or PANELS) + 1).round().astype(int))
+    out = []
+    for c0, c1 in zip(edges[:-1], edges[1:]):
+        rows = np.flatnonzero(np.any(block[:, c0:c1] != 0, axis=1))
+        r0, r1 = (int(rows[0]), int(rows[-1]) + 1) if rows.size else (0, 1)
+        out.append((int(c0), int(c1), r0, r1, np.ascontiguousarray(block[r0:r1, c0:c1])))
+    return out
