@@ -230,6 +230,11 @@ def kelvin_voigt_creep(t_s, t_on_s: float, t_off_s: float, tau_s: float) -> np.n
     return np.where(t <= t_off_s, creep, creep * np.exp(-(t - t_off_s) / tau_s))
 
 
+#: the margins of relaxation.png (fractions of its 6.4 × 8.4 in): those matplotlib's tight layout
+#: gives its three panels with their labels and tick labels up to six characters wide
+RECOVERY_FIGURE_LAYOUT = dict(left=0.122, right=0.965, bottom=0.07, top=0.959, hspace=0.28)
+
+
 def recovery_figure(history: dict, t0_s: float, result: dict, path, title: str = "", events_s=()) -> Path:
     """Three panels (PNG, written atomically): the recovery of mode_amplitude (log scale) and of
     the shape parameter with their exponential fits; the local decay time against time with
@@ -291,7 +296,7 @@ def recovery_figure(history: dict, t0_s: float, result: dict, path, title: str =
         ax.axvline(ev, color="0.7", lw=0.8, ls="--")
     ax.set_xlabel("time (s)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
+    fig.subplots_adjust(**RECOVERY_FIGURE_LAYOUT)  # fixed: a tight layout lays every tick label out once more
     out = atomic_write(Path(path), lambda p: fig.savefig(p, format="png", dpi=100))
     plt.close(fig)
     return out

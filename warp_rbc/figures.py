@@ -15,8 +15,10 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from .io import atomic_write  # noqa: E402
 
 
-def save(fig, path: str | Path) -> Path:
-    out = atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=130, bbox_inches="tight"))
+def save(fig, path: str | Path, tight: bool = True) -> Path:
+    """Write ``fig`` (PNG, 130 dpi) atomically and close it; ``tight``: cropped to its drawn
+    content (a second drawing pass), else the figure's own size and layout."""
+    out = atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=130, bbox_inches="tight" if tight else None))
     plt.close(fig)
     return out
 
@@ -83,6 +85,11 @@ def sweep_figure(curves: dict, param: str, path, title: str = "", ylabel: str = 
     return save(fig, path)
 
 
+#: the margins of history.png (fractions of its 6 × 5 in): those matplotlib's tight layout gives
+#: its two panels with their labels and tick labels up to six characters wide
+HISTORY_FIGURE_LAYOUT = dict(left=0.13, right=0.975, bottom=0.116, top=0.97, hspace=0.098)
+
+
 def history_figure(path, hist: dict) -> Path:
     """history.png: the major axis (µm) and the force residual against the step."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
@@ -91,5 +98,5 @@ def history_figure(path, hist: dict) -> Path:
     ax2.semilogy(hist["step"], np.maximum(hist["residual"], 1e-300), "o-", ms=3)
     ax2.set_ylabel("residual")
     ax2.set_xlabel("step")
-    fig.tight_layout()
-    return save(fig, path)
+    fig.subplots_adjust(**HISTORY_FIGURE_LAYOUT)
+    return save(fig, path, tight=False)  # drawn once, at its fixed layout
