@@ -141,6 +141,23 @@ def test_read_back_points_exact_normals_unit_traction_and_colors(tmp_path):
         assert (lo, hi) == pytest.approx((traction(k).min(), traction(k).max()), rel=1e-6)
 
 
+def test_traction_colors_are_the_colormap_resampled_and_linearised_every_call():
+    """The colours of a frame: COLORMAP resampled to COLORMAP_ENTRIES colours (matplotlib, built
+    here afresh), sRGB → linear (IEC 61966-2-1) — the same values, bit for bit, on every call
+    (the resampled map is built once per process)."""
+    from matplotlib import colormaps
+    from matplotlib.colors import LinearSegmentedColormap
+
+    from warp_rbc.usd_export import COLORMAP, COLORMAP_ENTRIES
+
+    t = np.linspace(-7.0, 7.0, 301)
+    table = LinearSegmentedColormap.from_list("ref", colormaps[COLORMAP].colors, N=COLORMAP_ENTRIES)
+    c = table(np.clip((t + 5.0) / 10.0, 0.0, 1.0))[:, :3]
+    ref = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+    for _ in range(2):
+        assert np.array_equal(traction_colors(t, -5.0, 5.0), ref)
+
+
 def test_fixed_traction_range_and_per_frame_beam_update(tmp_path):
     rec = record(tmp_path / "cell.usdc", n=3, traction_range_Pa=(-5.0, 5.0))
     moved = (Beam((-2.0, 0.0, 1.0), (0.0, 1.0, 1.0), 50.0), BEAMS[1])

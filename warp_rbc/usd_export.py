@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 import os
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -117,18 +118,24 @@ def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
 
 def traction_colors(traction_Pa: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """(V, 3) float32 linear RGB of :data:`COLORMAP` over [lo, hi] (a flat range maps to its middle)."""
-    from matplotlib import colormaps
-    from matplotlib.colors import LinearSegmentedColormap
-
     t = np.asarray(traction_Pa, dtype=np.float64)
     if hi > lo:
         u = np.clip((t - lo) / (hi - lo), 0.0, 1.0)
     else:
         u = np.full_like(t, 0.5)
     u = np.nan_to_num(u, nan=0.5)
-    table = LinearSegmentedColormap.from_list(COLORMAP, colormaps[COLORMAP].colors, N=COLORMAP_ENTRIES)
-    rgb = table(u)[:, :3]
+    rgb = _colormap_table()(u)[:, :3]
     return _srgb_to_linear(rgb).astype(np.float32)
+
+
+@lru_cache(maxsize=1)
+def _colormap_table():
+    """:data:`COLORMAP` resampled to COLORMAP_ENTRIES colours, built once per process (building it
+    and its lookup table cost every frame a few ms)."""
+    from matplotlib import colormaps
+    from matplotlib.colors import LinearSegmentedColormap
+
+    return LinearSegmentedColormap.from_list(COLORMAP, colormaps[COLORMAP].colors, N=COLORMAP_ENTRIES)
 
 
 # ----------------------------------------------------------------------------- recorder
