@@ -54,10 +54,11 @@ def test_independent_columns_take_the_gram_path_and_span_what_householder_spans(
     _check_same_span(orthonormal_columns(R), ref)
 
 
-@pytest.mark.parametrize("share", [0.0, 1e-13, 1e-7])
+@pytest.mark.parametrize("share", [0.0, 1e-13, 1e-9, 1e-4])
 def test_a_nearly_dependent_column_is_kept_or_dropped_as_householder_does(share):
-    """A recycled solution in the span (share 0), a hair off it (1e-13: dropped) and clearly off
-    it but ill-conditioned for a Gram matrix (1e-7: kept, by the Householder fallback)."""
+    """A recycled solution in the span (share 0), a hair off it (1e-13: dropped), off it but too
+    ill-conditioned for a Gram matrix (1e-9: kept, by the Householder fallback) and clearly off
+    it (1e-4: kept, on the Gram path)."""
     R = _columns()
     extra = R[:, :9] @ np.linspace(1.0, 2.0, 9)
     extra += share * np.linalg.norm(extra) * np.sin(7.0 * np.arange(len(extra)) / len(extra) + 0.3)
@@ -65,3 +66,4 @@ def test_a_nearly_dependent_column_is_kept_or_dropped_as_householder_does(share)
     ref = _householder(R)
     assert ref.shape[1] == (R.shape[1] - 1 if share < 1e-10 else R.shape[1])
     _check_same_span(orthonormal_columns(R), ref)
+

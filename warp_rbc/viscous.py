@@ -102,9 +102,11 @@ RECYCLED_STEPS = 4
 #: of the largest such distance adds nothing (a recycled solution already in the span)
 DEPENDENT_COLUMN = 1e-10
 #: the Gram-matrix (Cholesky-QR) orthonormalisation of the deflation basis is taken while every
-#: column's share is above this (condition number ≲ 10⁵, far inside Cholesky-QR2's ε^(−1/2) ≈ 10⁸),
-#: Householder QR below it — the columns kept are the same either way
-CHOLQR_MIN_RATIO = 1e-5
+#: column's share is above this (condition number ≈ 10⁷, inside Cholesky-QR2's ε^(−1/2) ≈ 10⁸;
+#: half the steps of scenes/relaxation.toml) and its result is orthonormal to ORTHONORMAL_TOLERANCE,
+#: Householder QR otherwise — the columns kept are the same either way
+CHOLQR_MIN_RATIO = 1e-7
+ORTHONORMAL_TOLERANCE = 1e-12
 
 
 def retardation_time_s(model: Model) -> float:
@@ -364,7 +366,8 @@ def orthonormal_columns(R: np.ndarray, drop: float = DEPENDENT_COLUMN) -> np.nda
     most ``drop``: Cholesky-QR twice on the k × k Gram matrix (Yamamoto, Nakatsukasa, Yanagisawa
     & Fukaya, *ETNA* 44, 306 (2015): orthonormal to round-off for a condition number below
     ε^(−1/2)) where every column's ratio is above CHOLQR_MIN_RATIO (the same columns kept as
-    Householder's), Householder QR (LAPACK, numpy.linalg.qr) otherwise."""
+    Householder's) and the result is orthonormal to ORTHONORMAL_TOLERANCE, Householder QR
+    (LAPACK, numpy.linalg.qr) otherwise."""
     gram = R.T @ R
     scale = 1.0 / np.maximum(np.sqrt(np.diag(gram)), 1e-300)     # the columns' unit normalisation
     try:
@@ -372,7 +375,9 @@ def orthonormal_columns(R: np.ndarray, drop: float = DEPENDENT_COLUMN) -> np.nda
         d = np.abs(np.diag(c))
         if d.min() > CHOLQR_MIN_RATIO * d.max():
             Q = R @ (scale[:, None] * np.linalg.inv(c))
-            return Q @ np.linalg.inv(np.linalg.cholesky(Q.T @ Q).T)   # the second pass: orthonormal to round-off
+            Q = Q @ np.linalg.inv(np.linalg.cholesky(Q.T @ Q).T)   # the second pass: orthonormal to round-off
+            if np.abs(Q.T @ Q - np.eye(Q.shape[1])).max() < ORTHONORMAL_TOLERANCE:
+                return Q
     except np.linalg.LinAlgError:
         pass
     Q, tri = np.linalg.qr(R / np.maximum(np.linalg.norm(R, axis=0), 1e-300))
