@@ -33,7 +33,7 @@ def test_rays_pass_through_focus_and_start_outside():
 def test_aperture_mapping(mapping):
     # sine: sin θ = (r/R)·NA/n1 (Abbe); tangent: tan θ = (r/R)·tan θmax (Ashkin 1992)
     r = rays(NA=1.25, aperture_mapping=mapping, fill_factor="uniform", rays=4000)
-    s, _ = aperture_grid(4000)
+    s = aperture_grid(4000)[0]
     theta = np.arccos(r.directions[:, 2])
     theta_max = np.arcsin(1.25 / N1)
     if mapping == "sine":
@@ -46,16 +46,44 @@ def test_aperture_mapping(mapping):
 @pytest.mark.parametrize("fill", [0.5, 1.0, 2.0])
 def test_gaussian_fill_weights(fill):
     # I ∝ exp(−2 r²/w0²), w0 = f·R: power-weighted mean of u = (r/R)² is ∫u e^{−au}du / ∫e^{−au}du,
-    # a = 2/f². The rings are a midpoint rule in u: the error falls as (rings)^−2.
+    # a = 2/f². The midpoint rings' error falls as (rings)^−2; Gauss–Legendre on 20 rings is exact to
+    # round-off (the integrands are entire: its error falls faster than any power)
     a = 2.0 / fill**2
     exact = (1.0 / a) - np.exp(-a) / (1.0 - np.exp(-a))
-    errors = []
-    for n in (5000, 20000):  # 20 and 40 rings
-        r = rays(fill_factor=fill, rays=n)
-        s, _ = aperture_grid(n)
-        errors.append(abs(np.sum(r.power_mW * s**2) / r.power_mW.sum() - exact) / exact)
-    assert errors[1] < 5e-3
-    assert errors[1] < errors[0] / 3.5
+    errors = {}
+    for rule in ("midpoint", "gauss"):
+        for n in (5000, 20000):  # 20 and 40 rings
+            r = rays(fill_factor=fill, rays=n, aperture_rule=rule)
+            s = aperture_grid(n, rule=rule)[0]
+            errors[rule, n] = abs(np.sum(r.power_mW * s**2) / r.power_mW.sum() - exact) / exact
+    assert errors["midpoint", 20000] < 5e-3
+    assert errors["midpoint", 20000] < errors["midpoint", 5000] / 3.5
+    assert errors["gauss", 5000] < 1e-12 and errors["gauss", 20000] < 1e-12
+
+
+@pytest.mark.parametrize("mapping", ["sine", "tangent"])
+def test_gauss_rule_converges_faster_than_any_power(mapping):
+    # The axial momentum flux of the beam, Σ P_i cos θ_i / Σ P_i, against the aperture integral
+    # ∫₀¹ e^{−2u} cos θ(u) du / ∫₀¹ e^{−2u} du by scipy's adaptive quadrature (u = (r/R)², f = 1):
+    # the midpoint rule's error falls as n_r^−2 (1/n_rays), Gauss–Legendre's geometrically
+    from scipy.integrate import quad
+
+    from warp_rbc.beams import convergence_angle
+
+    def flux(u):
+        return np.exp(-2 * u) * np.cos(convergence_angle(np.sqrt(u), 1.25, N1, mapping))
+
+    exact = quad(flux, 0, 1, epsabs=1e-15, epsrel=1e-13)[0] / quad(lambda u: np.exp(-2 * u), 0, 1)[0]
+    err = {}
+    for rule in ("midpoint", "gauss"):
+        for n in (500, 2000, 8000):
+            r = rays(rays=n, NA=1.25, aperture_mapping=mapping, aperture_rule=rule)
+            err[rule, n] = abs(np.sum(r.power_mW * r.directions[:, 2]) / r.power_mW.sum() / exact - 1)
+    order = np.log(err["midpoint", 500] / err["midpoint", 8000]) / np.log(8000 / 500)
+    assert 0.85 < order < 1.15  # second order in the ring spacing: n_rays^−1
+    # geometric: 6 → 13 → 25 rings take the error down by orders of magnitude each, to round-off
+    assert err["gauss", 500] < 0.01 * err["midpoint", 500]
+    assert err["gauss", 2000] < 1e-8 and err["gauss", 8000] < 1e-13
 
 
 @pytest.mark.parametrize("pol", ["x", "y"])
@@ -77,15 +105,19 @@ def test_circular_is_two_orthogonal_polarizations():
 
 
 def test_grid_is_mirror_symmetric_and_jitter_seeded():
-    s, phi = aperture_grid(5000)
-    pts = set(zip(np.round(s, 12), np.round(np.mod(phi, 2 * np.pi), 9)))
-    mirrored = set(zip(np.round(s, 12), np.round(np.mod(-phi, 2 * np.pi), 9)))
-    assert pts == mirrored
-    a = aperture_grid(5000, jitter=True, seed=3)
-    b = aperture_grid(5000, jitter=True, seed=3)
-    c = aperture_grid(5000, jitter=True, seed=4)
-    assert np.array_equal(a[0], b[0]) and not np.array_equal(a[0], c[0])
-    assert np.all((a[0] > 0) & (a[0] <= 1))
+    for rule in ("gauss", "midpoint"):
+        s, phi, w = aperture_grid(5000, rule=rule)
+        pts = set(zip(np.round(s, 12), np.round(np.mod(phi, 2 * np.pi), 9)))
+        mirrored = set(zip(np.round(s, 12), np.round(np.mod(-phi, 2 * np.pi), 9)))
+        assert pts == mirrored
+        assert abs(w.mean() - 1) < 1e-12 and np.all(w > 0)
+        a = aperture_grid(5000, jitter=True, seed=3, rule=rule)
+        b = aperture_grid(5000, jitter=True, seed=3, rule=rule)
+        c = aperture_grid(5000, jitter=True, seed=4, rule=rule)
+        assert np.array_equal(a[1], b[1]) and not np.array_equal(a[1], c[1])
+        assert np.all((a[0] > 0) & (a[0] <= 1))
+    with pytest.raises(ValueError, match="aperture rule"):
+        aperture_grid(100, rule="simpson")
 
 
 def test_beam_direction_frame():

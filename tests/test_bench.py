@@ -54,12 +54,16 @@ def test_tiny_bench_writes_csv_plot_and_report(tiny):
 
 
 def test_tiny_bench_converges_toward_its_reference(tiny):
-    # the finer mesh is closer to the reference in every extent; more rays in the net force
+    # the finer mesh is closer to the reference in every extent; on the Gauss aperture rings the ray
+    # error of the net force is below the level-2 mesh error from 250 rays a beam on (every ray row
+    # within 2× the base row, level 2 × 1000 rays; the midpoint rings were 16× the base at 250)
     with open(tiny / "bench.csv") as fh:
         rows = {r["label"]: r for r in csv.DictReader(fh)}
     for q in ("err_major_axis", "err_z_extent", "err_deformation"):
         assert float(rows["cell.mesh_level=3"][q]) < float(rows["cell.mesh_level=1"][q])
-    assert float(rows["rays_per_beam=2000"]["err_net_force"]) < float(rows["rays_per_beam=250"]["err_net_force"])
+    base = float(rows["base"]["err_net_force"])
+    for n in (250, 500, 2000):
+        assert float(rows[f"rays_per_beam={n}"]["err_net_force"]) < 2 * base
     # the z extent converges in h faster than first order (the mesh error of a smooth surface)
     report = strict_json((tiny / "bench.json").read_text())
     assert report["convergence"]["mesh"]["z_extent"]["order"] > 1.0

@@ -108,4 +108,6 @@ def test_smoothed_ray_peak_matches_the_wave_optics_stress_where_single_vertices_
         peaks[model] = json.loads((out / "summary.json").read_text())
     ray, wave = peaks["ray"], peaks["wave"]
     assert abs(ray["peak_traction_Pa"] / wave["peak_traction_Pa"] - 1) < 0.03, (ray, wave)
-    assert ray["peak_face_traction_Pa"] > 1.15 * wave["peak_face_traction_Pa"]  # the noise the smoothing removes
+    # the noise the smoothing removes: a single face's peak more than 3× the smoothed tolerance off
+    # (measured 15 % at level 3, 2 × 5000 rays on the Gauss rings)
+    assert ray["peak_face_traction_Pa"] > 1.10 * wave["peak_face_traction_Pa"]

@@ -112,9 +112,10 @@ def test_warm_start_extrapolates_linearly_in_the_parameters():
 @pytest.mark.parametrize("mode", ["iterative", "dynamic"])
 def test_run_started_at_its_own_equilibrium_stays_there(mode):
     # reference: the cold run's fixed point — traced on it, the equilibrium is the start itself, so a
-    # warm start there must stop after one or two traces at the same major axis (shape tolerance 1e-5)
+    # warm start there must stop after one or two traces at the same major axis (shape tolerance 1e-5;
+    # the cold run settles to 1e-6, so that its last shape is the fixed point to well inside that)
     o = {**FAST, "solver.mode": mode, "output.usd": False, "output.plots": False}
-    cold = run_forward(ForwardTask(str(SCENE), o))
+    cold = run_forward(ForwardTask(str(SCENE), {**o, "solver.shape_tolerance": 1e-6}))
     warm = run_forward(ForwardTask(str(SCENE), o, initial_positions_um=cold["vertices_um"]))
     assert cold["converged"] and warm["converged"] and warm["warm_start"]
     assert warm["retraces"] <= 2 < cold["retraces"], (warm["retraces"], cold["retraces"])
@@ -123,11 +124,14 @@ def test_run_started_at_its_own_equilibrium_stays_there(mode):
 
 
 def test_a_warm_start_that_fails_is_run_again_from_the_rest_shape():
-    # a start the run cannot settle from (here mirrored: every triangle inside out) must not end the
-    # fit nor enter it: the point is run again from rest and gives the cold run's result exactly
+    # a start the run cannot settle from (here the vertices shuffled: every triangle tangled) must not
+    # end the fit nor enter it: the point is run again from rest and gives the cold run's result exactly
+    # (a mirrored start, every triangle inside out, is not one: the St Venant–Kirchhoff energy is
+    # blind to reflections and the cell turned itself back on the Gauss ray grid)
     o = {**FAST, "solver.mode": "iterative", "output.usd": False, "output.plots": False}
     cold = run_forward(ForwardTask(str(SCENE), o))
-    bad = run_forward(ForwardTask(str(SCENE), o, initial_positions_um=cold["vertices_um"] * [-1.0, 1.0, 1.0]))
+    tangled = cold["vertices_um"][np.random.default_rng(0).permutation(len(cold["vertices_um"]))]
+    bad = run_forward(ForwardTask(str(SCENE), o, initial_positions_um=tangled))
     assert bad["retried_cold"] and not bad["warm_start"] and bad["converged"] and not cold["retried_cold"]
     assert bad["major_axis_um"] == cold["major_axis_um"]
 

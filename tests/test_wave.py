@@ -137,10 +137,13 @@ def test_boundary_conditions_and_stress_jump():
     assert sigma.min() > 0  # n2 > n1: the surface is pulled outward everywhere
 
 
-def test_incident_field_matches_direct_angular_spectrum():
+@pytest.mark.parametrize("rule", ["midpoint", "gauss"])
+def test_incident_field_matches_direct_angular_spectrum(rule):
     # the expansion's incident field at points on the sphere vs the sum of plane waves over the ray
-    # model's own rays (its aperture grid, powers and E-fields: an independent midpoint quadrature of the
-    # angular spectrum, A_i ΔΩ_i = sqrt(P_i ΔΩ_i · 2k²/(c ε0 n1 (2π)²))); the difference falls as 1/N_rays
+    # model's own rays (its aperture grid, powers and E-fields: an independent quadrature of the
+    # angular spectrum, A_i ΔΩ_i = sqrt(P_i ΔΩ_i · 2k²/(c ε0 n1 (2π)²))); the difference falls as
+    # 1/N_rays on the midpoint rings, and is at the expansion's own truncation level already at 50 000
+    # rays on the Gauss–Legendre rings
     from warp_rbc.beams import beam_rays
 
     sph = wave.SphereWave(RHO, N1, N2, 1064.0)
@@ -151,7 +154,7 @@ def test_incident_field_matches_direct_angular_spectrum():
     errors = []
     for n_rays in (50_000, 200_000):
         b = BeamSpec(focus_um=(0.8, 0.3, -1.2), power_mW=89.0, NA=1.25, fill_factor=1.0, aperture_mapping="sine",
-                     polarization="y", rays=n_rays)
+                     polarization="y", rays=n_rays, aperture_rule=rule)
         rays = beam_rays(b, N1, 10.0)
         th_i = np.arccos(np.clip(rays.directions[:, 2], -1, 1))
         d_omega = rays.power_mW * 1e-3 / (wave.power_per_solid_angle(th_i, 1.25, N1, 1.0, "sine") * 89e-3)
@@ -161,7 +164,10 @@ def test_incident_field_matches_direct_angular_spectrum():
         er, et, ep = sph.surface_field(*expand(sph, b), th, ph, incident_only=True)
         expanded = er[:, None] * r_hat + et[:, None] * t_hat + ep[:, None] * p_hat
         errors.append(abs(expanded - direct).max() / abs(direct).max())
-    assert errors[1] < 0.35 * errors[0] and errors[1] < 1e-2
+    if rule == "midpoint":
+        assert errors[1] < 0.35 * errors[0] and errors[1] < 1e-2
+    else:
+        assert max(errors) < 1e-6
 
 
 def test_aperture_law_matches_the_ray_powers():
@@ -172,9 +178,10 @@ def test_aperture_law_matches_the_ray_powers():
     from warp_rbc.beams import aperture_grid, beam_rays, convergence_angle
 
     for fill, mapping in ((1.0, "sine"), ("uniform", "tangent"), (0.7, "tangent"), ("uniform", "sine")):
-        b = BeamSpec(power_mW=1.0, NA=1.25, fill_factor=fill, aperture_mapping=mapping, rays=20_000)
+        b = BeamSpec(power_mW=1.0, NA=1.25, fill_factor=fill, aperture_mapping=mapping, rays=20_000,
+                     aperture_rule="midpoint")
         rays = beam_rays(b, N1, 10.0)
-        s_ray, _ = aperture_grid(b.rays)
+        s_ray = aperture_grid(b.rays, rule="midpoint")[0]
         n_r = len(np.unique(s_ray))
         ring = np.floor(s_ray**2 * n_r).astype(int)
         ray_power = np.bincount(ring, weights=rays.power_mW, minlength=n_r)
@@ -185,6 +192,15 @@ def test_aperture_law_matches_the_ray_powers():
             wg * np.sin(t) * wave.power_per_solid_angle(t, 1.25, N1, fill, mapping), axis=1)
         assert np.allclose(ray_power, law, rtol=1e-9, atol=0)
         assert abs(law.sum() - 1) < 1e-12
+        # the Gauss–Legendre rings: the moments Σ P_i cos^j θ_i of the rays against the law's
+        # ∫ cos^j θ dP over the aperture's θ range (smooth integrands: the rule is exact to round-off)
+        rays = beam_rays(BeamSpec(power_mW=1.0, NA=1.25, fill_factor=fill, aperture_mapping=mapping, rays=5000), N1, 10.0)
+        t_max = convergence_angle(np.ones(1), 1.25, N1, mapping)[0]
+        xg, wg = np.polynomial.legendre.leggauss(200)
+        t = 0.5 * t_max * (xg + 1)
+        dp = 0.5 * t_max * wg * 2 * np.pi * np.sin(t) * wave.power_per_solid_angle(t, 1.25, N1, fill, mapping)
+        for j in range(4):
+            assert abs(np.sum(rays.power_mW * rays.directions[:, 2] ** j) - np.sum(dp * np.cos(t) ** j)) < 1e-9
 
 
 def test_power_of_the_beam():

@@ -1,7 +1,10 @@
 """Focused Gaussian beams as bundles of rays (geometric optics, docs/physics.md §3).
 
-A beam's back aperture (radius R) is sampled on a deterministic polar grid of equal-area cells
-(rings × azimuths, optionally jittered with a seed); aperture radius r maps to the convergence
+A beam's back aperture (radius R) is sampled on a polar grid of rings × azimuths: the rings at
+the Gauss–Legendre nodes of u = (r/R)² with their weights (``gauss``: exact for polynomials in u
+of degree 2n_r − 1) or at the centres of equal-area cells (``midpoint``: error ∝ n_r⁻²), the
+azimuths equally spaced (exact for trigonometric polynomials below M); optionally jittered with a
+seed. Aperture radius r maps to the convergence
 angle θ by the Abbe sine condition (sin θ = (r/R)·NA/n1) or Ashkin's tangent mapping
 (tan θ = (r/R)·tan θmax); input intensity exp(−2r²/w0²) with w0 = fill_factor·R (uniform when
 "uniform"). Each ray passes through the focus, carries a unit E-field ⟂ its direction and a power
@@ -15,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import BeamSpec
+from .scene import APERTURE_RULES, BeamSpec
 
 
 @dataclass(frozen=True)
@@ -40,23 +43,36 @@ class RaySet:
                         ("origins_um", "directions", "efields", "power_mW", "beam_index")))
 
 
-def aperture_grid(n_rays: int, jitter: bool = False, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised aperture radius s = r/R ∈ (0, 1] and azimuth φ of ``n_rays`` (about) equal-area
-    cells: ring boundaries at s = √(j/n_r), M azimuths per ring (a multiple of 4 so that the grid is
-    mirror-symmetric in x and y), cells about square at the rim (M ≈ 4π n_r)."""
+def aperture_grid(n_rays: int, jitter: bool = False, seed: int = 0,
+                  rule: str = "gauss") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Normalised aperture radius s = r/R ∈ (0, 1], azimuth φ and area weight w (mean 1: the share
+    of the aperture a ray stands for, × the number of rays) of ``n_rays`` (about) rays: n_r rings,
+    M azimuths per ring (a multiple of 4 so that the grid is mirror-symmetric in x and y), M ≈ 4π n_r
+    (cells about square at the rim). The aperture integral ∫∫ g dA/(πR²) = ∫₀¹ du ∫ g dφ/2π is
+    taken in u = s² by Gauss–Legendre on n_r nodes (``gauss``: the error of a smooth g falls
+    faster than any power of n_r) or by the midpoint rule on n_r equal cells (``midpoint``: ring
+    boundaries at u = j/n_r, equal weights, error ∝ n_r⁻², Davis & Rabinowitz, *Methods of
+    Numerical Integration*, §2.7); in φ by M equally spaced points. ``jitter``: seeded random
+    offsets — each ray inside its equal-area cell (``midpoint``), each ring turned by a random
+    azimuth (``gauss``, whose nodes stay put)."""
+    if rule not in APERTURE_RULES:
+        raise ValueError(f"unknown aperture rule {rule!r}")
     n_r = max(1, int(round(np.sqrt(n_rays / (4 * np.pi)))))
     m = max(1, int(round(n_rays / n_r)))
     if m >= 4:
         m = 4 * max(1, int(round(m / 4)))
+    rng = np.random.default_rng(seed) if jitter else None
+    if rule == "gauss":
+        x, wx = np.polynomial.legendre.leggauss(n_r)
+        u, w = 0.5 * (x + 1.0), 0.5 * n_r * wx
+        b = rng.random((n_r, 1)) if jitter else 0.5
+        phi = 2 * np.pi * (np.arange(m)[None, :] + b) / m
+        return (np.repeat(np.sqrt(u), m), np.broadcast_to(phi, (n_r, m)).ravel(), np.repeat(w, m))
     j, i = np.meshgrid(np.arange(n_r), np.arange(m), indexing="ij")
-    if jitter:
-        rng = np.random.default_rng(seed)
-        a, b = rng.random(j.shape), rng.random(i.shape)
-    else:
-        a, b = 0.5, 0.5
+    a, b = (rng.random(j.shape), rng.random(i.shape)) if jitter else (0.5, 0.5)
     s = np.sqrt((j + a) / n_r)
     phi = 2 * np.pi * (i + b) / m
-    return s.ravel(), phi.ravel()
+    return s.ravel(), phi.ravel(), np.ones(s.size)
 
 
 def convergence_angle(s: np.ndarray, NA: float, n_medium: float, mapping: str) -> np.ndarray:
@@ -89,12 +105,10 @@ def beam_frame(direction) -> np.ndarray:
 
 def beam_rays(beam: BeamSpec, n_medium: float, start_distance_um: float, beam_index: int = 0) -> RaySet:
     """The rays of one beam, starting ``start_distance_um`` before the focus along each ray."""
-    s, phi = aperture_grid(beam.rays, beam.jitter, beam.seed)
+    s, phi, weight = aperture_grid(beam.rays, beam.jitter, beam.seed, beam.aperture_rule)
     theta = convergence_angle(s, beam.NA, n_medium, beam.aperture_mapping)
-    if beam.fill_factor == "uniform":
-        weight = np.ones_like(s)
-    else:
-        weight = np.exp(-2.0 * s**2 / float(beam.fill_factor) ** 2)
+    if beam.fill_factor != "uniform":
+        weight = weight * np.exp(-2.0 * s**2 / float(beam.fill_factor) ** 2)
     st, ct, sp, cp = np.sin(theta), np.cos(theta), np.sin(phi), np.cos(phi)
     d_local = np.stack([st * cp, st * sp, ct], axis=1)
     e_r = np.stack([cp, sp, np.zeros_like(cp)], axis=1)

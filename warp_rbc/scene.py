@@ -154,6 +154,10 @@ class ConstraintsSpec:
 FILL = dict(check=_positive, allowed='a number > 0 or "uniform"', tokens=("uniform",))
 POLARIZATIONS = ("x", "y", "circular", "unpolarized")
 MAPPINGS = ("sine", "tangent")
+#: the aperture quadratures (warp_rbc.beams.aperture_grid)
+APERTURE_RULES = ("gauss", "midpoint")
+_RULE_DOC = ("the aperture quadrature: rings at the Gauss–Legendre nodes of (r/R)² with their weights, or at "
+            "the centres of equal-area cells (docs/physics.md §3)")
 NONZERO = dict(check=lambda v: math.hypot(*v) > 0, allowed="a non-zero vector")
 
 
@@ -202,6 +206,7 @@ class TrapSpec:
         allowed=f"two of {', '.join(POLARIZATIONS)}",
     )
     rays_per_beam: int = _spec(20000, "rays sampled on each beam's aperture grid", **RAYS)
+    aperture_rule: str = _spec("gauss", _RULE_DOC, choices=APERTURE_RULES)
     seed: int = _spec(0, "seed of the jitter (the beam at +D/2 takes seed + 1)", **SEED)
     jitter: bool = _spec(False, "seeded random offsets of the rays inside their grid cells")
     timeline: tuple[TimelinePoint, ...] = _spec((), "beam schedule: [[trap.timeline]] points (physical time)")
@@ -221,6 +226,7 @@ class BeamSpec:
                                   choices=MAPPINGS)
     polarization: str = _spec("x", "polarization of the beam", choices=POLARIZATIONS)
     rays: int = _spec(20000, "rays sampled on the aperture grid", **RAYS)
+    aperture_rule: str = _spec("gauss", _RULE_DOC, choices=APERTURE_RULES)
     seed: int = _spec(0, "seed of the jitter", **SEED)
     jitter: bool = _spec(False, "seeded random offsets of the rays inside their grid cells")
 
@@ -429,7 +435,7 @@ def beams_of_trap(trap: TrapSpec, separation_um: float | None = None, power_mW: 
     common = dict(
         direction=(0.0, 0.0, 1.0), power_mW=p, NA=trap.NA, wavelength_nm=trap.wavelength_nm,
         fill_factor=trap.fill_factor, aperture_mapping=trap.aperture_mapping, rays=trap.rays_per_beam,
-        jitter=trap.jitter,
+        aperture_rule=trap.aperture_rule, jitter=trap.jitter,
     )
     return (
         BeamSpec(focus_um=(cx - d / 2, cy, cz), polarization=trap.polarizations[0], seed=trap.seed, **common),
