@@ -27,6 +27,11 @@ def test_numpy_imported_first_still_gets_one_blas_thread():
     assert threads and all(n == 1 for n in threads)
 
 
-@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="one core: no thread count to choose")
+def _cores() -> int:
+    """Cores this process may run on (a BLAS caps its threads there: ``taskset`` included)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+@pytest.mark.skipif(_cores() < 2, reason="one core: no thread count to choose")
 def test_a_count_the_user_chose_is_kept():
     assert all(n == 2 for n in _blas_threads(OPENBLAS_NUM_THREADS="2"))
