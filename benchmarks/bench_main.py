@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "scenes" / "dual_trap_dynamic.toml"
 QUIET = {"output.usd": False, "output.plots": False}
 #: ``--reference`` on this machine (smooth surface, the default normals): major axis, z extent (µm)
-REFERENCE_UM = (7.49423, 7.61060)
+REFERENCE_UM = (7.49429, 7.61068)
 VARIANTS = {"before (20 000 rays, every 20)": {"trap.rays_per_beam": 20000, "solver.retrace_every": 20},
             "the scene as shipped": {}}
 
