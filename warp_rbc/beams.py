@@ -168,7 +168,7 @@ def fibre_beam(fibre_end_um, direction, distance_um: float, mode_field_diameter_
     cell), the Gaussian beam is a spherical wave of radius R(z) centred on the axis with a Gaussian
     profile of radius w(z) (:func:`gaussian_beam_at`); rays from a point R(z) before that plane
     with the tangent aperture mapping give, on any plane, the intensity exp(−2ρ²/(ℓ·tan θ_max·f)²)
-    at distance ℓ from the point (equal-area cells: ρ ∝ r/R). So the focus goes R(z) − z behind
+    at distance ℓ from the point (the aperture's area element, ρ ∝ r/R). So the focus goes R(z) − z behind
     the fibre end, tan θ_max = t·w(z)/R(z) (the bundle ends at t beam radii on that plane) and
     fill_factor = 1/t. Exact on that plane; beside it the bundle's width grows as w/R = dw/dz, the
     Gaussian beam's own slope, so they differ at second order only (tests/test_stretcher.py).
