@@ -26,8 +26,11 @@ from .runtime import init_warp
 PN_PER_MW = kern.PN_PER_MW
 #: the normal an interface event sees: interpolated from vertex normals, or the flat face's
 NORMALS = ("smooth", "flat")
-#: cells along a cube-map edge of the table of faces seen from the centre (the convex walk's start)
-RADIAL_CUBE = 32
+#: cells along a cube-map edge of the table of faces seen from the centre (the convex walk's start):
+#: rebuilt each trace by one BVH query a cell; 16 (1 536 queries) against 32 took a trace of
+#: 2 × 2 500 rays at level 3 from 23 to 18 ms, the same or less at levels 4–5 and 2 × 20 000 to
+#: 2 × 100 000 rays, the same hits (bit-identical forces)
+RADIAL_CUBE = 16
 
 
 @dataclass(frozen=True)
