@@ -9,9 +9,8 @@ scene in one process with the levers of the solve taken one at a time: the forme
 preconditioner (SuperLU in float64, ``BAND_ENTRIES_LIMIT = 0``) and step (τ/25 to the end,
 ``recovery_steps = 0``); the block-Cholesky preconditioner held in float32; then as shipped
 (with the recovery stride: τ/5 from one τ after the light goes off), side by side. ``--host``
-runs it in one process with the host levers of the solve taken away one at a time and both: the
-band factor's blocks held whole (``band_cholesky.PANELS = 1``) and the deflation basis by
-Householder QR alone (``viscous.CHOLQR_MIN_RATIO = inf``), bracketed by two runs as shipped.
+runs it in one process with the band factor's blocks held whole (``band_cholesky.PANELS = 1``,
+the former storage) and as shipped, twice each, alternating.
 
     python benchmarks/bench_relaxation.py [--scene scenes/relaxation.toml] [--set key=value ...]
                                           [--profile] [--viscosities 0.35,0.7,1.4] [--compare]
@@ -47,21 +46,18 @@ PROFILED = {("viscous.py", "solve"): "implicit solve (CG + back-substitutions)",
 
 
 def run_once(scene, profile: bool = False, recycled_steps: int | None = None, recovery_steps: int | None = None,
-             band_limit: int | None = None, factor_dtype=None, panels: int | None = None,
-             cholqr_min_ratio: float | None = None):
+             band_limit: int | None = None, factor_dtype=None, panels: int | None = None):
     """One run; the optional arguments override the solver's settings (viscous.py,
     band_cholesky.py) for it."""
     prof = cProfile.Profile() if profile else None
     saved = viscous.BAND_ENTRIES_LIMIT, viscous.PRECONDITIONER_DTYPE
-    saved_host = band_cholesky.PANELS, viscous.CHOLQR_MIN_RATIO
+    saved_panels = band_cholesky.PANELS
     if band_limit is not None:
         viscous.BAND_ENTRIES_LIMIT = band_limit
     if factor_dtype is not None:
         viscous.PRECONDITIONER_DTYPE = factor_dtype
     if panels is not None:
         band_cholesky.PANELS = int(panels)
-    if cholqr_min_ratio is not None:
-        viscous.CHOLQR_MIN_RATIO = float(cholqr_min_ratio)
     t0, c0 = time.perf_counter(), time.process_time()
     if prof:
         prof.enable()
@@ -78,7 +74,7 @@ def run_once(scene, profile: bool = False, recycled_steps: int | None = None, re
         with tempfile.TemporaryDirectory() as out:
             s = sim.run(out_dir=out, quiet=True).summary
     finally:
-        band_cholesky.PANELS, viscous.CHOLQR_MIN_RATIO = saved_host
+        band_cholesky.PANELS = saved_panels
     total = time.perf_counter() - t0
     s["cpu_time_s"] = time.process_time() - c0  # this process's CPU seconds (every thread's)
     if prof:
@@ -106,7 +102,7 @@ def main(argv=None):
     ap.add_argument("--recovery-steps", type=int, help="steps per τ once the light is off for good (0: the nominal step)")
     ap.add_argument("--compare", action="store_true", help="the former solve and step, then each lever, side by side")
     ap.add_argument("--host", action="store_true",
-                    help="the band blocks whole and/or the deflation basis by Householder QR, against as shipped")
+                    help="the band factor's blocks held whole (the former storage) against as shipped")
     args = ap.parse_args(argv)
     overrides = dict(item.split("=", 1) for item in args.set)
     warm = load_scene(args.scene, {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100,
@@ -130,10 +126,7 @@ def main(argv=None):
                     ("block Cholesky float32, tau/25 throughout", dict(recovery_steps=0)),
                     ("as shipped (recovery tau/%d)" % viscous.STEPS_PER_RETARDATION_RECOVERY, {})]
     elif args.host:
-        whole, householder = dict(panels=1), dict(cholqr_min_ratio=float("inf"))
-        variants = [("as shipped", {}), ("band blocks whole, Householder QR", {**whole, **householder}),
-                    ("band blocks whole", whole), ("Householder QR", householder), ("as shipped", {}),
-                    ("band blocks whole, Householder QR", {**whole, **householder})]
+        variants = [("as shipped", {}), ("band blocks whole", dict(panels=1))] * 2
     else:
         over = {k: v for k, v in (("recycled_steps", args.recycled_steps), ("recovery_steps", args.recovery_steps))
                 if v is not None}

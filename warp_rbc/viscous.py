@@ -98,15 +98,6 @@ BAND_ENTRIES_LIMIT = 40_000_000
 #: previous steps whose solutions (velocity and volume-gradient response) deflate the solve: the
 #: step's velocity turns slowly, so the Galerkin solution on their span is most of the new one
 RECYCLED_STEPS = 4
-#: a deflation column whose distance to the span of the columns before it is at most this share
-#: of the largest such distance adds nothing (a recycled solution already in the span)
-DEPENDENT_COLUMN = 1e-10
-#: the Gram-matrix (Cholesky-QR) orthonormalisation of the deflation basis is taken while every
-#: column's share is above this (condition number ≈ 10⁷, inside Cholesky-QR2's ε^(−1/2) ≈ 10⁸;
-#: half the steps of scenes/relaxation.toml) and its result is orthonormal to ORTHONORMAL_TOLERANCE,
-#: Householder QR otherwise — the columns kept are the same either way
-CHOLQR_MIN_RATIO = 1e-7
-ORTHONORMAL_TOLERANCE = 1e-12
 
 
 def retardation_time_s(model: Model) -> float:
@@ -359,32 +350,6 @@ def free_coordinates(model: Model) -> sp.csr_matrix:
                          shape=(3 * n, 3 * len(free) + 6)).tocsr()
 
 
-def orthonormal_columns(R: np.ndarray, drop: float = DEPENDENT_COLUMN) -> np.ndarray:
-    """An orthonormal basis (n × k', k' ≤ k) of the span of the columns of ``R`` (n × k, n ≫ k),
-    a column dropped where its distance to the span of the columns before it, relative to the
-    largest such distance (the |diagonal| of the R factor of the unit-normalised columns), is at
-    most ``drop``: Cholesky-QR twice on the k × k Gram matrix (Yamamoto, Nakatsukasa, Yanagisawa
-    & Fukaya, *ETNA* 44, 306 (2015): orthonormal to round-off for a condition number below
-    ε^(−1/2)) where every column's ratio is above CHOLQR_MIN_RATIO (the same columns kept as
-    Householder's) and the result is orthonormal to ORTHONORMAL_TOLERANCE, Householder QR
-    (LAPACK, numpy.linalg.qr) otherwise."""
-    gram = R.T @ R
-    scale = 1.0 / np.maximum(np.sqrt(np.diag(gram)), 1e-300)     # the columns' unit normalisation
-    try:
-        c = np.linalg.cholesky(gram * np.outer(scale, scale)).T   # of the unit columns: cᵀc, c their R factor up to signs
-        d = np.abs(np.diag(c))
-        if d.min() > CHOLQR_MIN_RATIO * d.max():
-            Q = R @ (scale[:, None] * np.linalg.inv(c))
-            Q = Q @ np.linalg.inv(np.linalg.cholesky(Q.T @ Q).T)   # the second pass: orthonormal to round-off
-            if np.abs(Q.T @ Q - np.eye(Q.shape[1])).max() < ORTHONORMAL_TOLERANCE:
-                return Q
-    except np.linalg.LinAlgError:
-        pass
-    Q, tri = np.linalg.qr(R / np.maximum(np.linalg.norm(R, axis=0), 1e-300))
-    d = np.abs(np.diag(tri))
-    return Q[:, d > drop * d.max()]
-
-
 class _SuperLU:
     """SuperLU of the sparse matrix ``a`` (minimum-degree ordering of AᵀA + A, symmetric mode) in
     ``dtype``; :meth:`solve` takes and gives float64."""
@@ -594,7 +559,10 @@ class ViscousSolver(Solver):
             w = np.zeros(3)
             w[d] = 1.0
             modes.append(np.cross(w, xc).ravel())
-        R = orthonormal_columns(np.column_stack([self.T.T @ np.stack(modes, axis=1), *self._recycled]))
+        R = np.column_stack([self.T.T @ np.stack(modes, axis=1), *self._recycled])
+        R, tri = np.linalg.qr(R / np.maximum(np.linalg.norm(R, axis=0), 1e-300))
+        d = np.abs(np.diag(tri))
+        R = R[:, d > 1e-10 * d.max()]   # a recycled solution already in the span adds nothing
         AR = op(R)
         E = R.T @ AR
         Einv = np.linalg.pinv(0.5 * (E + E.T))
