@@ -10,7 +10,7 @@ preconditioner (SuperLU in float64, ``BAND_ENTRIES_LIMIT = 0``) and step (τ/25 
 ``recovery_steps = 0``); the block-Cholesky preconditioner held in float32; then as shipped
 (with the recovery stride: τ/5 from one τ after the light goes off), side by side. ``--host``
 runs it in one process with the band factor's blocks held whole (``band_cholesky.PANELS = 1``,
-the former storage) and as shipped, twice each, alternating.
+the former storage) and as shipped, twice each, alternating, after a warm-up with the outputs.
 
     python benchmarks/bench_relaxation.py [--scene scenes/relaxation.toml] [--set key=value ...]
                                           [--profile] [--viscosities 0.35,0.7,1.4] [--compare]
@@ -126,6 +126,10 @@ def main(argv=None):
                     ("block Cholesky float32, tau/25 throughout", dict(recovery_steps=0)),
                     ("as shipped (recovery tau/%d)" % viscous.STEPS_PER_RETARDATION_RECOVERY, {})]
     elif args.host:
+        # the outputs' first use (matplotlib, USD, fonts) in a warm-up too, not in the first variant
+        with tempfile.TemporaryDirectory() as out:
+            Simulation(load_scene(args.scene, {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100,
+                                               "solver.max_steps": 30})).run(out_dir=out, quiet=True)
         variants = [("as shipped", {}), ("band blocks whole", dict(panels=1))] * 2
     else:
         over = {k: v for k, v in (("recycled_steps", args.recycled_steps), ("recovery_steps", args.recovery_steps))
