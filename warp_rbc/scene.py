@@ -205,7 +205,7 @@ class TrapSpec:
         check=lambda v: len(v) == 2 and all(p in POLARIZATIONS for p in v),
         allowed=f"two of {', '.join(POLARIZATIONS)}",
     )
-    rays_per_beam: int = _spec(20000, "rays sampled on each beam's aperture grid", **RAYS)
+    rays_per_beam: int = _spec(5000, "rays sampled on each beam's aperture grid", **RAYS)
     aperture_rule: str = _spec("gauss", _RULE_DOC, choices=APERTURE_RULES)
     seed: int = _spec(0, "seed of the jitter (the beam at +D/2 takes seed + 1)", **SEED)
     jitter: bool = _spec(False, "seeded random offsets of the rays inside their grid cells")
@@ -225,7 +225,7 @@ class BeamSpec:
     aperture_mapping: str = _spec("sine", "aperture radius ↔ ray angle: r ∝ sin θ (aplanatic) or tan θ",
                                   choices=MAPPINGS)
     polarization: str = _spec("x", "polarization of the beam", choices=POLARIZATIONS)
-    rays: int = _spec(20000, "rays sampled on the aperture grid", **RAYS)
+    rays: int = _spec(5000, "rays sampled on the aperture grid", **RAYS)
     aperture_rule: str = _spec("gauss", _RULE_DOC, choices=APERTURE_RULES)
     seed: int = _spec(0, "seed of the jitter", **SEED)
     jitter: bool = _spec(False, "seeded random offsets of the rays inside their grid cells")
@@ -332,9 +332,9 @@ QUIET_OUTPUT = {"output.usd": False, "output.plots": False}
 # optics.max_events and the solver's tolerances. Chosen from `warp-rbc bench` on the normal cell
 # (README, "Choosing accuracy", with the error each gives); "balanced" is the defaults.
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
-    "fast": {"cell": {"mesh_level": 3}, "trap": {"rays_per_beam": 5000}, "optics": {"max_events": 4},
+    "fast": {"cell": {"mesh_level": 3}, "trap": {"rays_per_beam": 1250}, "optics": {"max_events": 4},
              "solver": {"retrace_every": 40, "force_tolerance": 1e-4, "shape_tolerance": 1e-4}},
-    "balanced": {"cell": {"mesh_level": 4}, "trap": {"rays_per_beam": 20000}, "optics": {"max_events": 6},
+    "balanced": {"cell": {"mesh_level": 4}, "trap": {"rays_per_beam": 5000}, "optics": {"max_events": 6},
                  "solver": {"retrace_every": 20, "force_tolerance": 1e-5, "shape_tolerance": 1e-5}},
     "accurate": {"cell": {"mesh_level": 5}, "trap": {"rays_per_beam": 80000}, "optics": {"max_events": 8},
                  "solver": {"retrace_every": 10, "force_tolerance": 1e-5, "shape_tolerance": 1e-6}},
