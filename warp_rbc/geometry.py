@@ -193,11 +193,11 @@ def vertex_normals_areas(vertices_um: np.ndarray, faces: np.ndarray) -> tuple[np
     """Area-weighted unit vertex normals (V, 3) and barycentric vertex areas (V,) in µm² (a third
     of each adjacent face)."""
     n_f, a_f = face_normals_areas(vertices_um, faces)
-    nv = np.zeros((len(vertices_um), 3))
-    av = np.zeros(len(vertices_um))
-    for k in range(3):
-        np.add.at(nv, faces[:, k], n_f * a_f[:, None])
-        np.add.at(av, faces[:, k], a_f / 3.0)
+    nv_count = len(vertices_um)
+    corner = np.asarray(faces).ravel()
+    weighted = np.repeat(n_f * a_f[:, None], 3, axis=0)
+    nv = np.stack([np.bincount(corner, weights=weighted[:, c], minlength=nv_count) for c in range(3)], axis=1)
+    av = np.bincount(corner, weights=np.repeat(a_f / 3.0, 3), minlength=nv_count)
     return nv / np.maximum(np.linalg.norm(nv, axis=1), 1e-300)[:, None], av
 
 
