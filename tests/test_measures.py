@@ -122,3 +122,26 @@ def test_smooth_extents_search_the_grid_as_a_full_evaluation_would():
         ext = smooth_extents_um(v)
         got = [ext["major_axis_um"], ext["minor_axis_um"], ext["z_extent_um"]]
         np.testing.assert_allclose(got, full_grid_extents(center, coef, degree), rtol=0, atol=1e-9)
+
+
+def test_vertex_normals_and_areas_against_a_face_loop():
+    # area-weighted normals and a third of each face's area, gathered by a plain loop over faces
+    # (the independent reference); on a sphere the normals point out radially and the areas sum
+    # to the mesh's area (the area weights are not exact on a sphere, unlike Max's: within 1.4° at level 3)
+    from warp_rbc.geometry import face_normals_areas, vertex_normals_areas
+
+    s = icosphere(3, 2.0)
+    v = s.vertices_um * [1.3, 1.0, 0.8]
+    normals, areas = vertex_normals_areas(v, s.faces)
+    n_f, a_f = face_normals_areas(v, s.faces)
+    ref_n, ref_a = np.zeros_like(v), np.zeros(len(v))
+    for face, n, a in zip(s.faces, n_f, a_f):
+        for i in face:
+            ref_n[i] += a * n
+            ref_a[i] += a / 3
+    ref_n /= np.linalg.norm(ref_n, axis=1)[:, None]
+    assert np.abs(normals - ref_n).max() < 1e-14 and np.abs(areas / ref_a - 1).max() < 1e-14
+    sphere_n, sphere_a = vertex_normals_areas(s.vertices_um, s.faces)
+    radial = s.vertices_um / np.linalg.norm(s.vertices_um, axis=1)[:, None]
+    assert np.einsum("ij,ij->i", sphere_n, radial).min() > np.cos(np.radians(1.5))
+    assert abs(sphere_a.sum() / face_normals_areas(s.vertices_um, s.faces)[1].sum() - 1) < 1e-14
