@@ -1,4 +1,4 @@
-"""Creep and recovery in physical time: ``scenes/relaxation.toml`` (level 4, 2 × 10 000 rays,
+"""Creep and recovery in physical time: ``scenes/relaxation.toml`` (level 4, 2 × 2 500 rays,
 finite-strain Kelvin–Voigt membrane taken implicitly) run as shipped, with its outputs; the wall
 time of set-up (viscous operator, factorization, stability limit) and of the run, simulated
 seconds per wall second, steps, retraces, factorizations and conjugate-gradient iterations,
