@@ -52,7 +52,7 @@ def aperture_grid(n_rays: int, jitter: bool = False, seed: int = 0,
     taken in u = s² by Gauss–Legendre on n_r nodes (``gauss``: the error of a smooth g falls
     faster than any power of n_r) or by the midpoint rule on n_r equal cells (``midpoint``: ring
     boundaries at u = j/n_r, equal weights, error ∝ n_r⁻², Davis & Rabinowitz, *Methods of
-    Numerical Integration*, §2.7); in φ by M equally spaced points. ``jitter``: seeded random
+    Numerical Integration*, ch. 2); in φ by M equally spaced points. ``jitter``: seeded random
     offsets — each ray inside its equal-area cell (``midpoint``), each ring turned by a random
     azimuth (``gauss``, whose nodes stay put)."""
     if rule not in APERTURE_RULES:
