@@ -38,10 +38,12 @@ def test_the_disc_stands_edge_on_with_the_foci_in_its_rim():
 def test_the_natural_cell_stretches_along_the_foci():
     from warp_rbc import Simulation
 
-    # the measured values are the flat faces' (on the smooth surface, the default, the extent along
-    # z comes out 7.523 µm at this level and ray count)
+    # the measured values are the flat faces' on the midpoint aperture rings (on the smooth surface
+    # and the Gauss rings, the defaults, it settles in 1 080 steps at 8.151 / 2.651 / 7.523 µm at this
+    # level and ray count; flat faces on Gauss rings hover without settling, the faceting's noise)
     scene = load_scene(SCENE, {"cell.mesh_level": 3, "trap.rays_per_beam": 5000, "output.usd": False,
-                               "output.plots": False, "optics.normals": "flat"}, check_run=True)
+                               "output.plots": False, "optics.normals": "flat", "trap.aperture_rule": "midpoint"},
+                       check_run=True)
     sim = Simulation(scene)
     x0 = sim.vertices.copy()
     s = sim.run(quiet=True).summary

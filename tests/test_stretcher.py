@@ -135,9 +135,11 @@ def test_the_dynamic_stretch_settles_where_the_stalled_run_hovered():
     # converges — to the shape the stalled run hovered around, within that trace-to-trace noise
     from warp_rbc import Simulation
 
-    # the stalled run was recorded on the flat faces, so this check runs there
+    # the stalled run was recorded on the flat faces and the midpoint aperture rings, so this check
+    # runs there (the defaults, smooth surface and Gauss rings, settle in 1 200 steps at z 7.801 µm)
     scene = load_scene(SCENE, {"cell.mesh_level": 3, "beams.0.rays": 5000, "beams.1.rays": 5000, "output.usd": False,
-                               "output.plots": False, "optics.normals": "flat"}, check_run=True)
+                               "output.plots": False, "optics.normals": "flat", "beams.0.aperture_rule": "midpoint",
+                               "beams.1.aperture_rule": "midpoint"}, check_run=True)
     s = Simulation(scene).run(quiet=True).summary
     assert s["converged"] and s["stopped"] == "converged", s["stopped"]
     assert abs(s["volume_change_rel"]) < 1e-6
