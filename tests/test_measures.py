@@ -145,3 +145,32 @@ def test_vertex_normals_and_areas_against_a_face_loop():
     radial = s.vertices_um / np.linalg.norm(s.vertices_um, axis=1)[:, None]
     assert np.einsum("ij,ij->i", sphere_n, radial).min() > np.cos(np.radians(1.5))
     assert abs(sphere_a.sum() / face_normals_areas(s.vertices_um, s.faces)[1].sum() - 1) < 1e-14
+
+
+def test_transverse_caliper_equals_every_vertex_projected():
+    # reference: the widest projection over the 360 directions computed on every vertex (the
+    # filtered point set of measures._widths must hold every extreme point: the same floats)
+    from warp_rbc.measures import _widths, pull_diameters_um
+
+    rng = np.random.default_rng(5)
+    for k in range(6):
+        v = icosphere(3.554, 4).vertices_um * (1.0 + 0.2 * rng.standard_normal(3)) + 0.02 * rng.standard_normal((2562, 3))
+        axis = rng.standard_normal(3) if k % 2 else np.array([1.0, 0.0, 0.0])
+        out = pull_diameters_um(v, axis)
+        a = axis / np.linalg.norm(axis)
+        e1 = np.cross(a, [0.0, 0.0, 1.0] if abs(a[2]) < 0.9 else [1.0, 0.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(a, e1)
+        ang = np.linspace(0.0, np.pi, 360, endpoint=False)
+        proj = v @ (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2).T
+        width = proj.max(axis=0) - proj.min(axis=0)
+        assert np.array_equal(_widths(v, e1, e2, ang), width)  # every direction, not only the widest
+        assert out["transverse_diameter_um"] == np.max(width)
+
+
+def test_trig_rows_match_cos_and_sin_to_degree_40():
+    # reference: numpy's cos(mφ), sin(|m|φ) against the Chebyshev recurrences of measures._trig_part
+    phi = np.random.default_rng(6).uniform(-np.pi, np.pi, 3000)
+    m = np.array([mm for l in range(41) for mm in range(-l, l + 1)])
+    ref = np.where(m[None, :] >= 0, np.cos(np.abs(m)[None, :] * phi[:, None]), np.sin(np.abs(m)[None, :] * phi[:, None]))
+    assert np.abs(_trig_part(phi, 40) - ref).max() < 1e-12

@@ -11,7 +11,8 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy import special
+from scipy import linalg, special
+from scipy.linalg import blas
 
 from .geometry import face_normals_areas, signed_volume_um3, volume_centroid_um
 
@@ -32,74 +33,151 @@ def _lm(degree: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ls), np.array(ms)
 
 
-def _legendre_table(z: np.ndarray, degree: int, derivative: bool):
-    """(L+1, L+1, N) tables [l, m] (0 ≤ m ≤ l ≤ L, zero above) of the associated Legendre functions
-    P̄_l^m(z), z = cos θ, normalized to ∫ P̄² dz = 1 with the Condon–Shortley phase (those of
-    scipy.special.assoc_legendre_p_all(norm=True)), and with ``derivative`` of dP̄_l^m/dθ. The
-    standard forward recurrences (Holmes & Featherstone, J. Geodesy 76, 279 (2002)): P̄_0^0 = 1/√2,
+def _legendre_rows(z: np.ndarray, degree: int, derivative: bool):
+    """((L+1)(L+2)/2, N) rows of the associated Legendre functions P̄_l^m(z), z = cos θ, for
+    0 ≤ m ≤ l ≤ L in the order of :func:`_packed`, normalized to ∫ P̄² dz = 1 with the
+    Condon–Shortley phase (those of scipy.special.assoc_legendre_p_all(norm=True)), and with
+    ``derivative`` of dP̄_l^m/dθ (else None). The standard forward recurrences (Holmes &
+    Featherstone, J. Geodesy 76, 279 (2002)), for each order m up the degrees: P̄_0^0 = 1/√2,
     P̄_m^m = −√((2m+1)/2m) sinθ P̄_(m−1)^(m−1), P̄_(m+1)^m = √(2m+3) z P̄_m^m,
     P̄_l^m = a (z P̄_(l−1)^m − b P̄_(l−2)^m), a = √((4l²−1)/(l²−m²)), b = √(((l−1)²−m²)/(4(l−1)²−1));
     the θ derivatives by differentiating them (no division by sin θ)."""
     s = np.sqrt(1.0 - z * z)
-    p = np.zeros((degree + 1, degree + 1, len(z)))
-    d = np.zeros_like(p) if derivative else None
+    p = np.empty(((degree + 1) * (degree + 2) // 2, len(z)))
+    d = np.empty_like(p) if derivative else None
     pmm = np.full(len(z), np.sqrt(0.5))
-    for k in range(1, degree + 1):
-        q = -np.sqrt((2.0 * k + 1.0) / (2.0 * k)) * pmm  # P̄_k^k / sin θ
-        pmm = q * s
-        p[k, k] = pmm
-        if derivative:
-            d[k, k] = k * z * q
-    p[0, 0] = np.sqrt(0.5)
-    m = np.arange(degree + 1, dtype=np.float64)[:, None]
-    for l in range(1, degree + 1):
-        c = np.sqrt(2.0 * l + 1.0)
-        p[l, l - 1] = c * z * p[l - 1, l - 1]
-        if derivative:
-            d[l, l - 1] = c * (z * d[l - 1, l - 1] - s * p[l - 1, l - 1])
-        if l >= 2:
-            mm = m[:l - 1]
-            a = np.sqrt((4.0 * l * l - 1.0) / (l * l - mm * mm))
-            b = np.sqrt(((l - 1.0) ** 2 - mm * mm) / (4.0 * (l - 1.0) ** 2 - 1.0))
-            p[l, :l - 1] = a * (z * p[l - 1, :l - 1] - b * p[l - 2, :l - 1])
+    dmm = np.zeros(len(z))
+    for m in range(degree + 1):
+        if m > 0:
+            q = -np.sqrt((2.0 * m + 1.0) / (2.0 * m)) * pmm  # P̄_m^m / sin θ
+            pmm = q * s
             if derivative:
-                d[l, :l - 1] = a * (z * d[l - 1, :l - 1] - s * p[l - 1, :l - 1] - b * d[l - 2, :l - 1])
+                dmm = m * z * q
+        row = _packed(m, m, degree)
+        p[row] = pmm
+        if derivative:
+            d[row] = dmm
+        if m == degree:
+            break
+        c = np.sqrt(2.0 * m + 3.0)
+        np.multiply(c * z, pmm, out=p[row + 1])
+        if derivative:
+            d[row + 1] = c * (z * dmm - s * pmm)
+        for l in range(m + 2, degree + 1):
+            a = np.sqrt((4.0 * l * l - 1.0) / (l * l - m * m))
+            b = np.sqrt(((l - 1.0) ** 2 - m * m) / (4.0 * (l - 1.0) ** 2 - 1.0))
+            k = row + l - m
+            if derivative:
+                d[k] = a * (z * d[k - 1] - s * p[k - 1] - b * d[k - 2])
+            np.multiply(z, p[k - 1], out=p[k])
+            p[k] -= b * p[k - 2]
+            p[k] *= a
     return p, d
+
+
+def _packed(l: int, m: int, degree: int) -> int:
+    """Row of (l, m), 0 ≤ m ≤ l ≤ degree, in :func:`_legendre_rows` (by order m, then degree l)."""
+    return m * (degree + 1) - m * (m - 1) // 2 + (l - m)
+
+
+@lru_cache(maxsize=8)
+def _columns(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each real-SH column k = (l, m) of :func:`_lm`: its row (l, |m|) in
+    :func:`_legendre_rows`, its factor √2 (−1)^m / √(2π) (1/√(2π) for m = 0), and its row in
+    :func:`_trig_rows`."""
+    l, m = _lm(degree)
+    rows = np.array([_packed(int(a), int(abs(b)), degree) for a, b in zip(l, m)])
+    scale = np.where(m == 0, 1.0, np.sqrt(2.0) * (-1.0) ** np.abs(m)) / np.sqrt(2.0 * np.pi)
+    return rows, scale, np.where(m >= 0, m, degree + 1 - m)
+
+
+def _factor_rows(theta: np.ndarray, degree: int, derivative: bool = False):
+    """(K, N) rows of :func:`legendre_factors` (and of their θ derivatives, or None)."""
+    rows, scale, _ = _columns(degree)
+    # (a hair inside z = ±1, the points where the values have always been taken: scipy 1.17 returned
+    # unnormalized values at exactly ±1)
+    z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
+    p, d = _legendre_rows(z, degree, derivative)
+    y = p[rows]
+    y *= scale[:, None]
+    if not derivative:
+        return y, None
+    dy = d[rows]
+    dy *= scale[:, None]
+    return y, dy
 
 
 def legendre_factors(theta: np.ndarray, degree: int, derivative: bool = False):
     """(N, K): the θ factor of each real SH, Y_l^|m|(θ, 0)·(√2 (−1)^m for m ≠ 0) (normalized
-    associated Legendre functions, Condon–Shortley phase: :func:`_legendre_table`); with
+    associated Legendre functions, Condon–Shortley phase: :func:`_legendre_rows`); with
     ``derivative`` also its θ derivative, as a pair. The one normalisation of the package's real SH."""
-    l, m = _lm(degree)
-    # (a hair inside z = ±1, the points where the values have always been taken: scipy 1.17 returned
-    # unnormalized values at exactly ±1)
-    z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
-    p, d = _legendre_table(z, degree, derivative)
-    scale = np.where(m == 0, 1.0, np.sqrt(2.0) * (-1.0) ** np.abs(m))
-    rows = l * (degree + 1) + np.abs(m)  # (l, |m|) of each column in the (l, m, z) table, flattened
+    y, dy = _factor_rows(theta, degree, derivative)
+    return (y.T, dy.T) if derivative else y.T
 
-    def columns(table):  # the (K, N) rows, gathered contiguously
-        return table.reshape(len(table) * table.shape[1], -1)[rows]
 
-    y = (columns(p) / np.sqrt(2.0 * np.pi) * scale[:, None]).T
-    if not derivative:
-        return y
-    return y, (columns(d) / np.sqrt(2.0 * np.pi) * scale[:, None]).T
+def _cos_sin(phi: np.ndarray, degree: int) -> np.ndarray:
+    """(2(L+1), N): cos(kφ) for k = 0..L, then sin(kφ), by the Chebyshev recurrences
+    cos kφ = 2cosφ cos(k−1)φ − cos(k−2)φ (the same for sin)."""
+    both = np.empty((2 * (degree + 1), len(phi)))
+    c, s = both[:degree + 1], both[degree + 1:]
+    c[0], s[0] = 1.0, 0.0
+    if degree >= 1:
+        c[1], s[1] = np.cos(phi), np.sin(phi)
+    two_cos = 2.0 * c[min(degree, 1)]
+    for k in range(2, degree + 1):
+        np.multiply(two_cos, c[k - 1], out=c[k])
+        c[k] -= c[k - 2]
+        np.multiply(two_cos, s[k - 1], out=s[k])
+        s[k] -= s[k - 2]
+    return both
+
+
+def _trig_rows(phi: np.ndarray, degree: int) -> np.ndarray:
+    """(K, N) rows cos(mφ) for m ≥ 0, sin(|m|φ) for m < 0, in the columns' order of :func:`_lm`."""
+    return _cos_sin(phi, degree)[_columns(degree)[2]]
 
 
 def _trig_part(phi: np.ndarray, degree: int) -> np.ndarray:
     """(N, K): cos(mφ) for m ≥ 0, sin(|m|φ) for m < 0."""
-    _, m = _lm(degree)
-    k = np.arange(degree + 1)
-    kphi = phi[:, None] * k[None, :]
-    both = np.concatenate([np.cos(kphi), np.sin(kphi)], axis=1)  # cos(kφ), then sin(kφ)
-    return both[:, np.where(m >= 0, m, degree + 1 - m)]
+    return _trig_rows(phi, degree).T
+
+
+@lru_cache(maxsize=8)
+def _block_columns(degree: int) -> np.ndarray:
+    """The :func:`_lm` column of each row of :func:`_sh_blocks`: by order, m = 0..L then
+    m = −1..−L, each for l = |m|..L."""
+    col = [l * l + l + m for m in range(degree + 1) for l in range(m, degree + 1)]
+    col += [l * l + l - m for m in range(1, degree + 1) for l in range(m, degree + 1)]
+    return np.array(col, dtype=np.int64)
+
+
+def _sh_blocks(theta: np.ndarray, phi: np.ndarray, degree: int) -> np.ndarray:
+    """(K, N) real spherical harmonics, rows in the order of :func:`_block_columns` (each order's
+    rows one product of its Legendre rows and its cos/sin row: no gathers)."""
+    z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
+    p, _ = _legendre_rows(z, degree, False)
+    t = _cos_sin(phi, degree)
+    out = np.empty(((degree + 1) ** 2, len(z)))
+    row = 0
+    for sign in (1, -1):
+        for m in range(0 if sign > 0 else 1, degree + 1):
+            k, n = _packed(m, m, degree), degree + 1 - m
+            f = (1.0 if m == 0 else np.sqrt(2.0) * (-1.0) ** m) / np.sqrt(2.0 * np.pi)
+            np.multiply(p[k:k + n], (f * t[m if sign > 0 else degree + 1 + m])[None, :], out=out[row:row + n])
+            row += n
+    return out
+
+
+def _sh_rows(theta: np.ndarray, phi: np.ndarray, degree: int) -> np.ndarray:
+    """(K, N) rows of :func:`real_sph_harm`, in the order of :func:`_lm`."""
+    out = np.empty(((degree + 1) ** 2, len(theta)))
+    out[_block_columns(degree)] = _sh_blocks(theta, phi, degree)
+    return out
 
 
 def real_sph_harm(theta: np.ndarray, phi: np.ndarray, degree: int) -> np.ndarray:
     """(N, (degree+1)²) orthonormal real spherical harmonics at polar angle θ, azimuth φ."""
-    return legendre_factors(theta, degree) * _trig_part(phi, degree)
+    return _sh_rows(theta, phi, degree).T
 
 
 def fit_radius_sh(vertices_um: np.ndarray, degree: int = FIT_DEGREE, center_um=None):
@@ -112,13 +190,20 @@ def fit_radius_sh(vertices_um: np.ndarray, degree: int = FIT_DEGREE, center_um=N
     theta = np.arccos(np.clip(rel[:, 2] / r, -1.0, 1.0))
     phi = np.arctan2(rel[:, 1], rel[:, 0])
     deg = fit_degree_for(len(v), degree)
-    basis = real_sph_harm(theta, phi, deg)
-    # normal equations (well conditioned for points spread over the sphere), lstsq as fallback
+    rows = _sh_blocks(theta, phi, deg)  # (K, N), by order
+    # normal equations (well conditioned for points spread over the sphere; the Gram matrix by a
+    # symmetric rank-k update, Cholesky), lstsq as fallback
+    gram = blas.dsyrk(1.0, rows.T, trans=1, lower=1)
     try:
-        coef = np.linalg.solve(basis.T @ basis, basis.T @ r)
+        fit = linalg.cho_solve(linalg.cho_factor(gram, lower=True, check_finite=False), rows @ r,
+                               check_finite=False)
+        if not np.all(np.isfinite(fit)):
+            raise np.linalg.LinAlgError("non-finite fit")
     except np.linalg.LinAlgError:
-        coef, *_ = np.linalg.lstsq(basis, r, rcond=None)
-    rms = float(np.sqrt(np.mean((basis @ coef - r) ** 2)))
+        fit, *_ = np.linalg.lstsq(rows.T, r, rcond=None)
+    rms = float(np.sqrt(np.mean((fit @ rows - r) ** 2)))
+    coef = np.empty_like(fit)
+    coef[_block_columns(deg)] = fit
     return c, coef, deg, rms
 
 
@@ -261,12 +346,34 @@ def pull_diameters_um(vertices_um: np.ndarray, axis=(1.0, 0.0, 0.0), n_direction
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(a, e1)
     ang = np.linspace(0.0, np.pi, n_directions, endpoint=False)
-    proj = x @ (np.cos(ang)[:, None] * e1[None, :] + np.sin(ang)[:, None] * e2[None, :]).T
     s = x @ a
-    width = proj.max(axis=0) - proj.min(axis=0)
+    width = _widths(x, e1, e2, ang)
     k = int(np.argmax(width))
     return {"axial_diameter_um": float(s.max() - s.min()), "transverse_diameter_um": float(width[k]),
             "transverse_direction": (np.cos(ang[k]) * e1 + np.sin(ang[k]) * e2).tolist()}
+
+
+#: directions on the full circle whose extreme points bound every direction's support from below
+#: (:func:`_widths`)
+SUPPORT_SAMPLES = 32
+
+
+def _widths(x: np.ndarray, e1: np.ndarray, e2: np.ndarray, ang: np.ndarray) -> np.ndarray:
+    """max − min of x·(cos α e1 + sin α e2) over the points ``x`` for each angle α of ``ang``,
+    from the points that can be extreme: with P the points projected on (e1, e2) about their
+    mean, a point with |P| below h_min, the least over all directions u of the support
+    h(u) = max u·P, is extreme in none (u·P ≤ |P| < h(u)); h(u) ≥ max u·E over the extreme
+    points E of SUPPORT_SAMPLES directions, so the minimum of that bound over ``ang`` and its
+    opposites (less a round-off margin) keeps every extreme point — the result of all points."""
+    basis = np.stack([e1, e2])
+    p = (x - x.mean(axis=0)) @ basis.T
+    beta = np.linspace(0.0, 2.0 * np.pi, SUPPORT_SAMPLES, endpoint=False)
+    extreme = p[np.argmax(p @ np.stack([np.cos(beta), np.sin(beta)]), axis=0)]        # (S, 2)
+    full = np.concatenate([ang, ang + np.pi])
+    h_min = float(np.min(np.max(np.stack([np.cos(full), np.sin(full)], axis=1) @ extreme.T, axis=1)))
+    keep = np.einsum("ij,ij->i", p, p) >= (h_min * (1.0 - 1e-9)) ** 2 if h_min > 0 else slice(None)
+    proj = x[keep] @ (np.cos(ang)[:, None] * e1[None, :] + np.sin(ang)[:, None] * e2[None, :]).T
+    return proj.max(axis=0) - proj.min(axis=0)
 
 
 def vertex_extents_um(vertices_um: np.ndarray) -> np.ndarray:

@@ -124,18 +124,19 @@ def traction_colors(traction_Pa: np.ndarray, lo: float, hi: float) -> np.ndarray
     else:
         u = np.full_like(t, 0.5)
     u = np.nan_to_num(u, nan=0.5)
-    rgb = _colormap_table()(u)[:, :3]
-    return _srgb_to_linear(rgb).astype(np.float32)
+    # the entry matplotlib's colormap call takes for u in [0, 1]: ⌊u N⌋, N − 1 at u = 1
+    return _linear_table()[np.minimum((u * COLORMAP_ENTRIES).astype(np.int64), COLORMAP_ENTRIES - 1)]
 
 
 @lru_cache(maxsize=1)
-def _colormap_table():
-    """:data:`COLORMAP` resampled to COLORMAP_ENTRIES colours, built once per process (building it
-    and its lookup table cost every frame a few ms)."""
+def _linear_table() -> np.ndarray:
+    """(COLORMAP_ENTRIES, 3) float32 linear RGB of :data:`COLORMAP` resampled to COLORMAP_ENTRIES
+    colours, built once per process (the colormap and the sRGB decoding cost every frame a few ms)."""
     from matplotlib import colormaps
     from matplotlib.colors import LinearSegmentedColormap
 
-    return LinearSegmentedColormap.from_list(COLORMAP, colormaps[COLORMAP].colors, N=COLORMAP_ENTRIES)
+    cmap = LinearSegmentedColormap.from_list(COLORMAP, colormaps[COLORMAP].colors, N=COLORMAP_ENTRIES)
+    return _srgb_to_linear(cmap(np.arange(COLORMAP_ENTRIES))[:, :3]).astype(np.float32)  # integers: the entries
 
 
 # ----------------------------------------------------------------------------- recorder
