@@ -252,7 +252,7 @@ def test_after_the_light_goes_off_the_step_grows_to_tau_over_5_and_each_mode_dec
     tau = 0.1
     result = small_strain_run("linear", tau)
     h, s = result.history, result.summary
-    assert s["steps"] == 50 + 25 + 20  # 2τ at τ/25, the release, τ at τ/25, 4τ at τ/5
+    assert s["steps"] == 25 + 5 + 25 + 20  # under light τ at τ/25, τ at τ/5; the release, τ at τ/25, 4τ at τ/5
     t, a = h["time_s"], h["mode_amplitude"]
     sel = (t >= 2 * tau - 1e-12) & (np.abs(a) > 1e-2)
     tt = t[sel] - 2 * tau
@@ -266,6 +266,37 @@ def test_after_the_light_goes_off_the_step_grows_to_tau_over_5_and_each_mode_dec
     pade = factor(tau / 25) ** n_fine * factor(tau / 5) ** n_coarse
     assert np.abs(a[sel] / pade - 1).max() < 2e-4
     assert np.abs(a[sel] / np.exp(-tt / tau) - 1).max() > 1e-2
+
+
+def test_under_steady_light_the_creep_takes_the_stride_and_departs_by_the_pade_factors():
+    # the linear law at small strain, no fluids, the light on from t = 0 for 2τ: one τ after the
+    # light comes on the step grows to τ/5 (docs/physics.md §9.3), the retraces keep their
+    # simulated-time cadence (every τ/5), and the creep departs from that of τ/25 throughout by
+    # what the Padé factors give a dead load, u = u_eq (1 − Π f): u_eq (f(τ/25)^50 −
+    # f(τ/25)^25 f(τ/5)^5) = 5.0 × 10⁻⁴ of u (measured 4.4 × 10⁻⁴: the light is a load that
+    # follows the shape, retraced at the same times in both runs). The check can fail: a stride
+    # from t = 0, without the delay, departs by u_eq (f(τ/25)^50 − f(τ/5)^10) = 1.0 × 10⁻³ of u
+    tau = 0.1
+    over = {**QUICK, "membrane.model": "linear", "membrane.viscosity_pN_s_per_um": tau * MU_UN_PER_M,
+            "medium.viscosity_mPa_s": 0.0, "cell.viscosity_mPa_s": 0.0, "trap.power_mW": 3.0,
+            "solver.retrace_every": 5, "solver.duration_s": 2 * tau}
+    runs = []
+    for recovery_steps in (5, 0):  # as shipped; τ/25 throughout
+        sim = Simulation(load_scene("scenes/relaxation.toml", {**over, "trap.timeline": []}))
+        sim.solver.recovery_steps = recovery_steps
+        s = sim.run(quiet=True).summary
+        runs.append((s, sim.vertices - sim.model.rest_vertices_um))
+    (strided, u), (fine, u_fine) = runs
+    assert strided["steps"] == 25 + 5 and fine["steps"] == 50
+    assert strided["retraces"] == fine["retraces"]
+
+    def factor(step):
+        return (1 - step / (2 * tau)) / (1 + step / (2 * tau))
+
+    creep_fine = 1 - factor(tau / 25) ** 50
+    expected = (factor(tau / 25) ** 50 - factor(tau / 25) ** 25 * factor(tau / 5) ** 5) / creep_fine
+    departure = float(np.vdot(u - u_fine, u_fine) / np.vdot(u_fine, u_fine))
+    assert 0.7 * expected < departure < 1.3 * expected
 
 
 def test_the_linear_membrane_relaxation_scene_recovers_with_tau_plus_the_drag_correction():

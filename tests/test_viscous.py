@@ -139,10 +139,22 @@ def test_step_in_separation_creeps_monotonically_to_the_iterative_equilibrium():
     scene = load_scene("scenes/relaxation.toml", over)
     scene = replace(scene, trap=replace(scene.trap, timeline=(TimelinePoint(t_s=0.8, separation_um=5.07),)))
     result = Simulation(scene).run(quiet=True)
+    fine = Simulation(scene)
+    fine.solver.recovery_steps = 0  # τ/25 throughout: no stride once the light holds still
+    fine_h = fine.run(quiet=True).history
     h = result.history
-    after = h["major_axis_um"][h["time_s"] >= 0.8]
-    assert np.all(np.diff(after) > -1e-4)  # monotone creep (to the 1e-5 µm jitter of retraces at rest)
+    sel = h["time_s"] >= 0.8
+    after = h["major_axis_um"][sel]
+    fine_after = fine_h["major_axis_um"][fine_h["time_s"] >= 0.8]
+    assert np.all(np.diff(fine_after) > -1e-4)  # monotone creep (to the 1e-5 µm jitter of retraces at rest)
     assert after[-1] - after[0] > 0.05
+    # the stride one τ after the step (τ/5, docs/physics.md §9.3) follows the τ/25 creep to 10⁻³ of
+    # its excursion: twice the Padé factors' departure for a mode of rate 1/τ (5 × 10⁻⁴, see
+    # tests/test_finite_strain_viscosity.py); the large-strain modes relax at other rates
+    t_fine = fine_h["time_s"]
+    on_fine = np.interp(h["time_s"][sel], t_fine, fine_h["major_axis_um"])
+    within = h["time_s"][sel] <= t_fine[-1]
+    assert np.max(np.abs(after - on_fine)[within]) < 1e-3 * (after[-1] - after[0])
     it = load_scene("scenes/relaxation.toml", {**over, "trap.separation_um": 5.07, "solver.mode": "iterative",
                                                   "solver.integrator": "fire", "solver.relaxation": "aitken",
                                                   "solver.max_steps": 200000})

@@ -27,9 +27,10 @@ gradients preconditioned with a Cholesky factor of the same operator on an earli
 Cholesky in the band order, warp_rbc.band_cholesky, held in float32), deflated on the current
 shape's rigid motions and on the last RECYCLED_STEPS steps' solutions (the step's velocity turns
 slowly, so their Galerkin solution holds the soft modes the lagged factor misses), factorised
-anew when the solve needs more than REFACTOR_ITERATIONS iterations. Once nothing changes ahead
-(the light off for good, no load scheduled) the step grows, RECOVERY_DELAY_TAU × τ later, to
-τ/STEPS_PER_RETARDATION_RECOVERY (:meth:`ViscousSolver.recovery_stride`). Unknowns are the
+anew when the solve needs more than REFACTOR_ITERATIONS iterations. While the loads hold still
+(after a change, until the next: the light steady, the light off, no ramp) the step grows,
+RECOVERY_DELAY_TAU × τ after the change, to τ/STEPS_PER_RETARDATION_RECOVERY
+(:meth:`ViscousSolver.recovery_stride`). Unknowns are the
 coordinates the pole constraint leaves free. In the floating trap the net optical force follows
 the trap stiffness K_trap (3×3, measured) between retraces and that spring is implicit:
 f_trap = F(x_trace) − K_trap (x̄ − x̄_trace), x̄ the area-weighted centroid.
@@ -61,11 +62,11 @@ from .volume import VolumeConstraint
 #: creep under light monotone (tests/test_viscous.py, a step in the traps' separation) where
 #: τ/10 overshoots
 STEPS_PER_RETARDATION = 25
-#: time steps per τ once nothing changes ahead (the light off for good, no load scheduled; from
-#: RECOVERY_DELAY_TAU on): the step grows to an integer multiple of the nominal one, at most
-#: τ/5 — an apparent τ (dt/τ)²/12 = 0.33 % short; under light the explicit dead load keeps τ/25
+#: time steps per τ while the loads hold still (from RECOVERY_DELAY_TAU after a change until the
+#: next; the light retraced at the same simulated-time cadence): the step grows to an integer
+#: multiple of the nominal one, at most τ/5 — an apparent τ (dt/τ)²/12 = 0.33 % short
 STEPS_PER_RETARDATION_RECOVERY = 5
-#: the recovery step starts this many τ after the release: the prestressed shape's fast modes
+#: the stride starts this many τ after a change of the loads: the prestressed shape's fast modes
 #: (rates above 5/τ, which a step of τ/5 would not resolve) decay at the nominal step first, by
 #: e⁻⁵ at least — a start after a discontinuity in the manner of Rannacher's for Crank–Nicolson
 RECOVERY_DELAY_TAU = 1.0
@@ -412,7 +413,7 @@ class ViscousSolver(Solver):
         self.solves = 0
         #: relative residual the conjugate-gradient solve stops at
         self.cg_tolerance = CG_TOLERANCE
-        #: steps per τ once nothing changes ahead (STEPS_PER_RETARDATION_RECOVERY; 0: no longer step)
+        #: steps per τ while the loads hold still (STEPS_PER_RETARDATION_RECOVERY; 0: no longer step)
         self.recovery_steps = STEPS_PER_RETARDATION_RECOVERY
         #: nominal steps (dt0_s) per step: the recovery stride once taken (:meth:`recovery_stride`)
         self.stride = 1
@@ -429,7 +430,25 @@ class ViscousSolver(Solver):
         dt = choose_dt(dt_s, limit, f"implicit-viscosity {integrator} step", source,
                        cap_s=self.tau_s / steps if self.tau_s > 0 else None, check_limit=check_limit)
         super().__init__(model, dt, limit)
-        self._factor(dt, model.rest_vertices_um, self.K0)
+        if self._factor_is_solve or self.mass_scale > 0:
+            self._factor(dt, model.rest_vertices_um, self.K0)
+        else:
+            self._take_step_length(dt)
+
+    @property
+    def _factor_is_solve(self) -> bool:
+        """The factor is the step's solve (K_v constant: the ``linear`` law, or no viscosity), not a
+        preconditioner of it."""
+        return self.rates.constant or self.tau_s == 0
+
+    def _take_step_length(self, dt: float) -> None:
+        """A new step length with the factor kept: where the factor only preconditions the solve
+        and there is no mass (``overdamped``), the operator of another step length differs from the
+        factorised one by θ Δdt K_v — at most θ dt/τ = 10 % of its stiffness at the recovery stride
+        — which the conjugate-gradient solve takes up (REFACTOR_ITERATIONS still applies); the
+        rank-3 terms follow the new dt."""
+        self._dt = dt
+        self._update_rank3()
 
     def limit_of(self, estimate) -> float:
         """The explicit forces' limit this step measured on its own operator (an estimate of
@@ -458,7 +477,7 @@ class ViscousSolver(Solver):
         # a tiny multiple of I only where nothing else holds the rigid modes (no mass: overdamped)
         self._reg = REGULARIZATION * float(np.abs(a_r.diagonal()).mean()) if not (dt and np.all(self.mass > 0)) else 0.0
         a_r = a_r + self._reg * sp.identity(a_r.shape[0], format="csr")
-        dtype = np.float64 if self.rates.constant or self.tau_s == 0 else self.factor_dtype
+        dtype = np.float64 if self._factor_is_solve else self.factor_dtype
         if self._order is None:
             self._order = band_order(a_r)
             self._banded = a_r.shape[0] * max(bandwidth(a_r, self._order), MIN_BLOCK) * 2 <= BAND_ENTRIES_LIMIT
@@ -508,7 +527,7 @@ class ViscousSolver(Solver):
         that preconditioner's solution); more than REFACTOR_ITERATIONS iterations mark the
         operator for factorisation on the next step."""
         self.solves += 1
-        if self.rates.constant or self.tau_s == 0:
+        if self._factor_is_solve:
             return self._solve(b)
         op = self.operator(x, dt)
         prec = self._deflated(op, x)
@@ -595,15 +614,15 @@ class ViscousSolver(Solver):
 
     @property
     def recovery_delay_s(self) -> float:
-        """Time after the release before the recovery stride starts (s): RECOVERY_DELAY_TAU × τ."""
+        """Time after a change of the loads before the stride starts (s): RECOVERY_DELAY_TAU × τ."""
         return RECOVERY_DELAY_TAU * self.tau_s
 
     def recovery_stride(self, dt_s: float) -> int:
-        """Steps of ``dt_s`` taken as one from now on, when nothing changes ahead (the light off
-        for good, no load scheduled: docs/physics.md §9.3): as many as fit in
-        τ/STEPS_PER_RETARDATION_RECOVERY and in AUTO_SAFETY × the stability limit. The θ = ½
-        step's apparent τ is (dt/τ)²/12 short on every mode; what kept the step at τ/25 under
-        light — the explicit dead load between traces — is gone."""
+        """Steps of ``dt_s`` taken as one from now on, while the loads hold still (until their next
+        change: docs/physics.md §9.3): as many as fit in τ/STEPS_PER_RETARDATION_RECOVERY and in
+        AUTO_SAFETY × the stability limit. The θ = ½ step's apparent τ is (dt/τ)²/12 short on
+        every mode; the light, a dead load between traces, is retraced at the same simulated-time
+        cadence as at the nominal step."""
         if self.tau_s <= 0 or self.recovery_steps <= 0:
             return 1
         longest = min(self.tau_s / self.recovery_steps, AUTO_SAFETY * self.limit_s)
@@ -628,7 +647,9 @@ class ViscousSolver(Solver):
         m = self.model
         x = state.vertices_um()
         dt = float(dt) if dt is not None else self.dt0_s * self.stride
-        if dt != self._dt or self._refactor:  # a backoff, the recovery stride, a drifted shape
+        if dt != self._dt and not self._refactor and not (self._factor_is_solve or self.mass_scale > 0):
+            self._take_step_length(dt)  # the recovery stride, a backoff: the factor still preconditions
+        if dt != self._dt or self._refactor:  # a backoff or the recovery stride (with mass), a drifted shape
             try:
                 self._factor(dt, x)
             except np.linalg.LinAlgError as exc:

@@ -94,11 +94,13 @@ class Stepper:
         #: parts one by one, the same launches)
         self.use_graphs = True
         self._graphs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-        #: nominal steps per step: the solver's recovery stride once nothing changes ahead (from
-        #: ``release``'s time on; 1 until then); budgets and check intervals stay counted in
-        #: nominal steps (docs/physics.md §9.3)
+        #: nominal steps per step: the solver's recovery stride while nothing changes (from
+        #: ``hold``'s time + the solver's delay on; 1 until then); budgets, check intervals and the
+        #: retrace cadence stay counted in nominal steps (docs/physics.md §9.3)
         self.stride = 1
         self._recovery_from_s: float | None = None
+        #: nominal steps taken (each step adds its stride; restored with the state)
+        self.nominal_steps = 0
 
     def assemble(self, state: State) -> None:
         state.f.zero_()
@@ -119,6 +121,7 @@ class Stepper:
             solver.take_dt(self.dt_s)  # the nominal step (a step of ``stride`` of them follows)
             solver.step(state, self.control, dt)
         state.step += 1
+        self.nominal_steps += self.stride
         if solver.physical_time:
             state.time_s += dt
         if graph is None:
@@ -160,11 +163,13 @@ class Stepper:
             held = self._graphs[state] = (parts, capture(calls, self.model.device))
         return held[1]
 
-    def release(self, time_s: float) -> None:
-        """Nothing changes after ``time_s`` (the last load change): from ``time_s`` + the
-        solver's ``recovery_delay_s`` on, steps of its ``recovery_stride`` nominal steps, where
-        it has them."""
-        if hasattr(self.solver, "recovery_stride"):
+    def hold(self, time_s: float, stride: bool = True) -> None:
+        """The loads changed at ``time_s``: the nominal step from now on; where they hold still
+        until the next change (``stride``; a schedule's next knot, which the loop's steps land on),
+        from ``time_s`` + the solver's ``recovery_delay_s`` on steps of its ``recovery_stride``
+        nominal steps, where it has them (docs/physics.md §9.3)."""
+        self.stride, self._recovery_from_s = 1, None
+        if stride and hasattr(self.solver, "recovery_stride"):
             self._recovery_from_s = time_s + self.solver.recovery_delay_s
 
     def update_terms(self) -> None:
@@ -214,10 +219,11 @@ class Stepper:
 
     # ---- a step that follows the state
     def _snapshot(self, state: State):
-        return (state.x.numpy().copy(), state.v.numpy().copy(), state.step, state.time_s, self.solver.save())
+        return (state.x.numpy().copy(), state.v.numpy().copy(), state.step, state.time_s, self.solver.save(),
+                self.nominal_steps)
 
     def _restore(self, state: State, snap) -> None:
-        x, v, state.step, state.time_s, saved = snap
+        x, v, state.step, state.time_s, saved, self.nominal_steps = snap
         state.x.assign(x)
         state.v.assign(v)
         self.solver.load(saved)
@@ -315,8 +321,8 @@ class Stepper:
                 self.stride, self._recovery_from_s = max(1, int(self.solver.recovery_stride(self.dt_s))), None
             snap = self._snapshot(state)
             stride, steps = self.stride, max(1, n // self.stride)  # n nominal steps, in steps of ``stride``
-            if max_steps - done < stride:  # the budget's last nominal steps: one step of them
-                self.stride, steps = max_steps - done, 1
+            if n < stride:  # the last nominal steps before a knot or the budget's end: one step of them
+                self.stride, steps = n, 1
             for _ in range(steps):
                 self.step(state)
             n, self.stride = steps * self.stride, stride
@@ -416,9 +422,18 @@ class Coupling:
             self._u_change = self._shape_displacement_um(state.vertices_um())
             self.sim.stepper.update_terms()
             self.on_schedule_change(state, reshaped)
-            if self.schedule.released_s() is not None and self.schedule.next_knot_s(self.schedule_time_s(state)) is None:
-                self.sim.stepper.release(state.time_s)
+            self.sim.stepper.hold(state.time_s, stride=self.holds_still(state))
         return changed
+
+    def holds_still(self, state) -> bool:
+        """After a change of the schedule: do the loads stay as they are until its next knot (no
+        ramp)? A floating cell under light does not count (its translation in the trap relaxes
+        faster than the recovery stride resolves); once the loads are gone for good, it does."""
+        t = self.schedule_time_s(state)
+        if self.schedule.ramping(t):
+            return False
+        gone = self.schedule.released_s() is not None and self.schedule.next_knot_s(t) is None
+        return gone or self.sim.scene.constraints.mode != "trap"
 
     def on_schedule_change(self, state, reshaped: bool) -> None:
         """Called when the schedule changed the Control (``reshaped``: the beams' separation or power)."""

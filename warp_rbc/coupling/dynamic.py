@@ -25,7 +25,7 @@ class DynamicCoupling(Coupling):
         super().__init__(sim)
         self.trap = FloatingTrap(sim.model, sim.optics, sim.control) if sim.scene.constraints.mode == "trap" else None
         self._last_x: np.ndarray | None = None
-        self._last_step = 0
+        self._last_step = 0  # the stepper's nominal steps at the last trace
         sv = sim.scene.solver
         size_um = float(np.ptp(sim.model.rest_vertices_um, axis=0).max())
         self.rule = RetraceRule(sv.retrace_tolerance, sv.retrace_every, sv.shape_tolerance * size_um)
@@ -39,9 +39,11 @@ class DynamicCoupling(Coupling):
         followed = self.schedule is not None and self.follow_schedule(sim.state)
         if self.trap is not None and not followed:
             self.trap.measure(sim.model.rest_vertices_um)
+        if self.schedule is None:  # the loads come on at the start and hold (a schedule holds at its knots)
+            sim.stepper.hold(sim.state.time_s, stride=self.trap is None)
         # the load of the shape it starts from (the rest shape, or a warm start's)
         self.retrace(sim.state.vertices_um())
-        self._last_x, self._last_step = sim.state.vertices_um(), sim.state.step
+        self._last_x, self._last_step = sim.state.vertices_um(), sim.stepper.nominal_steps
         return self.relax(retrace=self._retrace_policy, chunk=self._chunk)
 
     def _chunk(self, state) -> int:
@@ -76,7 +78,7 @@ class DynamicCoupling(Coupling):
         if self.trap is not None:  # the trap spring carries the rigid shift between retraces: shape change only
             d = d - d.mean(axis=0)
         moved = float(np.max(np.linalg.norm(d, axis=1)))
-        self.rule.observe(moved, state.step - self._last_step)
+        self.rule.observe(moved, sim.stepper.nominal_steps - self._last_step)  # the cadence in nominal steps
         if changed:
             due = True
         elif settled:
@@ -89,7 +91,7 @@ class DynamicCoupling(Coupling):
             due = self.rule.due()
         if due:
             self.retrace(x, measure=not changed)
-            self._last_x, self._last_step = x, state.step
+            self._last_x, self._last_step = x, sim.stepper.nominal_steps
         ahead = self.schedule is not None and self.scheduled_check(state, x, changed)
         return due or ahead
 
