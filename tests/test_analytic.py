@@ -96,7 +96,7 @@ def test_stiffness_of_degree_two_paper_cell():
 
 
 def test_legendre_factors_against_scipy():
-    # the recurrences of measures._legendre_table against scipy's normalized associated Legendre
+    # the recurrences of measures._legendre_rows against scipy's normalized associated Legendre
     # functions (Condon–Shortley phase) and their derivative, poles and random angles, degree 40
     from scipy.special import assoc_legendre_p_all
 
