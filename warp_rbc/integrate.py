@@ -103,19 +103,23 @@ def lanczos_largest_eigenvalue(apply_k, mass: np.ndarray, u: np.ndarray, iterati
     converges far faster than power iteration on the near-degenerate top of a mesh's spectrum.
     ``apply_k(u)`` = K u; ``mass`` broadcasts against ``u``; stops early when the Krylov space
     closes (at most dim u steps)."""
+    shape = np.shape(u)
+    m = np.broadcast_to(mass, shape).ravel()
 
     def dot_m(a, b):
-        return float(np.sum(mass * a * b))
+        return float(np.dot(m * a, b))
 
-    q = u / np.sqrt(dot_m(u, u))
-    basis, alpha, beta = [], [], []
-    for _ in range(min(int(iterations), u.size)):
-        basis.append(q)
-        w = apply_k(q) / mass
+    q = np.ravel(u) / np.sqrt(dot_m(np.ravel(u), np.ravel(u)))
+    n_max = min(int(iterations), q.size)
+    basis = np.empty((n_max, q.size))  # the M-orthonormal Lanczos vectors, row by row
+    alpha, beta = [], []
+    for k in range(n_max):
+        basis[k] = q
+        w = np.ravel(apply_k(q.reshape(shape))) / m
         alpha.append(dot_m(q, w))
-        for _ in range(2):  # Gram–Schmidt twice: "twice is enough" (Parlett 1980)
-            for b in basis:
-                w = w - dot_m(b, w) * b
+        done = basis[:k + 1]
+        for _ in range(2):  # classical Gram–Schmidt twice: "twice is enough" (Parlett 1980)
+            w = w - (done @ (m * w)) @ done
         norm = np.sqrt(dot_m(w, w))
         if not norm > 1e-12 * max(abs(a) for a in alpha):
             break

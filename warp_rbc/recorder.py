@@ -37,7 +37,6 @@ def smoothed_traction_Pa(vertices_um: np.ndarray, faces: np.ndarray, vertex_trac
     normal force on vertex j, A_j its barycentric area), i.e. the normal force on the disc over its
     area. At the shipped ray counts a single vertex gets a few rays, so the per-vertex maximum is
     ray-sampling noise; the disc holds hundreds of rays."""
-    from scipy.sparse import coo_matrix
     from scipy.spatial import cKDTree
 
     from .geometry import vertex_normals_areas
@@ -45,14 +44,12 @@ def smoothed_traction_Pa(vertices_um: np.ndarray, faces: np.ndarray, vertex_trac
     x = np.asarray(vertices_um, dtype=float)
     t = np.asarray(vertex_traction_Pa, dtype=float)
     _, area = vertex_normals_areas(x, np.asarray(faces))
-    tree = cKDTree(x)
-    pairs = tree.sparse_distance_matrix(tree, radius_um, output_type="coo_matrix")
+    pairs = cKDTree(x).query_pairs(radius_um, output_type="ndarray")  # i < j within the radius
     n = len(x)
-    rows = np.concatenate([pairs.row, np.arange(n)])  # a vertex's distance to itself (0) is left out
-    cols = np.concatenate([pairs.col, np.arange(n)])
-    w = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)).tocsr()
-    w.data[:] = 1.0
-    return (w @ (t * area)) / (w @ area)
+    i = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])  # both ways, and each vertex itself
+    j = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
+    force = t * area
+    return np.bincount(i, weights=force[j], minlength=n) / np.bincount(i, weights=area[j], minlength=n)
 
 
 class Recorder:
