@@ -84,10 +84,8 @@ MIRRORED_TERMS = (MembraneTerm, SpringTerm, LocalAreaTerm, BendingTerm)
 REGULARIZATION = 1e-10
 #: relative residual of the conjugate-gradient solve of the current shape's system
 CG_TOLERANCE = 1e-6
-#: a solve that needs more iterations than this factorises the current shape's operator (a
-#: factorisation costs about 50 iterations at level 4: on scenes/relaxation.toml 4 gave 5
-#: factorisations and 150 iterations, 8 gave 3 and 217, 12 gave 2 and 335)
-REFACTOR_ITERATIONS = 8
+#: a solve that needs more iterations than this factorises the current shape's operator
+REFACTOR_ITERATIONS = 4
 #: conjugate-gradient iterations before a solve gives up and factorises the current operator
 CG_MAX_ITERATIONS = 40
 #: precision in which the lagged factor is held where it only preconditions the conjugate-gradient
