@@ -252,7 +252,8 @@ class SolverSpec:
     integrator: str = _spec("fire", "FIRE to equilibrium, or physical time: damped (with mass) or overdamped",
                             choices=("fire", *PHYSICAL_INTEGRATORS))
     retrace_every: int = _spec(20, "dynamic mode: steps between retraces (until the retrace tolerance's "
-                               "sensitivity is measured, or always with tolerance 0)", **AT_LEAST_1)
+                               "sensitivity is measured, or always with tolerance 0; nominal steps: a "
+                               "viscous step of several counts as that many)", **AT_LEAST_1)
     retrace_tolerance: float = _spec(0.0, "dynamic mode: retrace when the held traction's estimated relative "
                                      "error would pass this (0: every retrace_every steps)", **NONNEG)
     retrace_displacement_fraction: float = _spec(0.0, "dynamic mode: also retrace when a vertex moved this "
