@@ -299,6 +299,20 @@ def test_under_steady_light_the_creep_takes_the_stride_and_departs_by_the_pade_f
     assert 0.7 * expected < departure < 1.3 * expected
 
 
+def test_a_ramp_keeps_the_nominal_step_and_the_hold_after_it_strides():
+    # a linear ramp of the power changes the load at every check, each a change that restarts
+    # the delay: no stride while it runs; its last knot starts a hold, strided one τ later
+    # (docs/physics.md §9.3)
+    tau = 0.1
+    over = {**QUICK, "membrane.model": "linear", "membrane.viscosity_pN_s_per_um": tau * MU_UN_PER_M,
+            "medium.viscosity_mPa_s": 0.0, "cell.viscosity_mPa_s": 0.0, "trap.power_mW": 3.0,
+            "solver.retrace_every": 5, "solver.duration_s": 4 * tau}
+    scene = load_scene("scenes/relaxation.toml", over)
+    ramp = (TimelinePoint(t_s=2 * tau, power_mW=6.0, interpolation="linear"),)
+    s = Simulation(replace(scene, trap=replace(scene.trap, timeline=ramp))).run(quiet=True).summary
+    assert s["steps"] == 50 + 25 + 5  # the ramp's 2τ at τ/25; after it τ at τ/25, τ at τ/5
+
+
 def test_the_linear_membrane_relaxation_scene_recovers_with_tau_plus_the_drag_correction():
     # scenes/relaxation.toml with the linear membrane and the fluids: the local drag Γ adds to
     # the viscous operator, (τK₀ + Γ)v = −K₀x, so the released displacement u_c decays at first

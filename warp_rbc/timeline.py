@@ -142,10 +142,6 @@ class Schedule:
         later = [t for t in (k.next_knot_s(t_s) for k in self.parts) if t is not None]
         return min(later) if later else None
 
-    def ramping(self, t_s: float) -> bool:
-        """True inside a linear ramp of any part (values change continuously)."""
-        return any(k.ramping(t_s) for k in self.parts)
-
     def apply(self, control, t_s: float) -> tuple[bool, bool]:
         """Write the values at ``t_s`` into ``control``: (anything changed, the beams' separation or
         power changed — a reshaped trap)."""

@@ -426,12 +426,11 @@ class Coupling:
         return changed
 
     def holds_still(self, state) -> bool:
-        """After a change of the schedule: do the loads stay as they are until its next knot (no
-        ramp)? A floating cell under light does not count (its translation in the trap relaxes
-        faster than the recovery stride resolves); once the loads are gone for good, it does."""
+        """After a change of the schedule, may the step stride once the loads have held still for
+        the solver's delay? (A ramp changes them at every check, so its delay never runs out.) A
+        floating cell under light may not (its translation in the trap relaxes faster than the
+        stride resolves); once the loads are gone for good, it may."""
         t = self.schedule_time_s(state)
-        if self.schedule.ramping(t):
-            return False
         gone = self.schedule.released_s() is not None and self.schedule.next_knot_s(t) is None
         return gone or self.sim.scene.constraints.mode != "trap"
 
