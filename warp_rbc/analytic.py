@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-from .measures import _lm, _trig_part, fit_degree_for, legendre_factors
+from .measures import _cos_theta, _lm, _trig_part, fit_degree_for, legendre_factors
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ def _sh_basis(unit: np.ndarray, degree: int):
     theta = np.arccos(np.clip(unit[:, 2], -1.0, 1.0))
     phi = np.arctan2(unit[:, 1], unit[:, 0])
     _, m = _lm(degree)
-    z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
+    z = _cos_theta(theta)
     sin_t = np.sqrt(1.0 - z * z)
     leg, dleg_dtheta = legendre_factors(theta, degree, derivative=True)
     trig = _trig_part(phi, degree)

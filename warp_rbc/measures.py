@@ -75,6 +75,18 @@ def _legendre_rows(z: np.ndarray, degree: int, derivative: bool):
     return p, d
 
 
+def _cos_theta(theta: np.ndarray) -> np.ndarray:
+    """z = cos θ a hair inside ±1, the points where the values have always been taken (scipy 1.17
+    returned unnormalized values at exactly ±1)."""
+    return np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
+
+
+def _order_factor(m):
+    """The factor of order m's real SH over its Legendre function: √2 (−1)^m / √(2π), 1/√(2π) for m = 0."""
+    m = np.abs(m)
+    return np.where(m == 0, 1.0, np.sqrt(2.0) * (-1.0) ** m) / np.sqrt(2.0 * np.pi)
+
+
 def _packed(l: int, m: int, degree: int) -> int:
     """Row of (l, m), 0 ≤ m ≤ l ≤ degree, in :func:`_legendre_rows` (by order m, then degree l)."""
     return m * (degree + 1) - m * (m - 1) // 2 + (l - m)
@@ -87,17 +99,13 @@ def _columns(degree: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     :func:`_trig_rows`."""
     l, m = _lm(degree)
     rows = np.array([_packed(int(a), int(abs(b)), degree) for a, b in zip(l, m)])
-    scale = np.where(m == 0, 1.0, np.sqrt(2.0) * (-1.0) ** np.abs(m)) / np.sqrt(2.0 * np.pi)
-    return rows, scale, np.where(m >= 0, m, degree + 1 - m)
+    return rows, _order_factor(m), np.where(m >= 0, m, degree + 1 - m)
 
 
 def _factor_rows(theta: np.ndarray, degree: int, derivative: bool = False):
     """(K, N) rows of :func:`legendre_factors` (and of their θ derivatives, or None)."""
     rows, scale, _ = _columns(degree)
-    # (a hair inside z = ±1, the points where the values have always been taken: scipy 1.17 returned
-    # unnormalized values at exactly ±1)
-    z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
-    p, d = _legendre_rows(z, degree, derivative)
+    p, d = _legendre_rows(_cos_theta(theta), degree, derivative)
     y = p[rows]
     y *= scale[:, None]
     if not derivative:
@@ -154,15 +162,14 @@ def _block_columns(degree: int) -> np.ndarray:
 def _sh_blocks(theta: np.ndarray, phi: np.ndarray, degree: int) -> np.ndarray:
     """(K, N) real spherical harmonics, rows in the order of :func:`_block_columns` (each order's
     rows one product of its Legendre rows and its cos/sin row: no gathers)."""
-    z = np.clip(np.cos(theta), -1.0 + 1e-15, 1.0 - 1e-15)
-    p, _ = _legendre_rows(z, degree, False)
+    p, _ = _legendre_rows(_cos_theta(theta), degree, False)
     t = _cos_sin(phi, degree)
-    out = np.empty(((degree + 1) ** 2, len(z)))
+    out = np.empty(((degree + 1) ** 2, len(theta)))
     row = 0
     for sign in (1, -1):
         for m in range(0 if sign > 0 else 1, degree + 1):
             k, n = _packed(m, m, degree), degree + 1 - m
-            f = (1.0 if m == 0 else np.sqrt(2.0) * (-1.0) ** m) / np.sqrt(2.0 * np.pi)
+            f = float(_order_factor(m))
             np.multiply(p[k:k + n], (f * t[m if sign > 0 else degree + 1 + m])[None, :], out=out[row:row + n])
             row += n
     return out

@@ -430,7 +430,7 @@ class ViscousSolver(Solver):
         dt = choose_dt(dt_s, limit, f"implicit-viscosity {integrator} step", source,
                        cap_s=self.tau_s / steps if self.tau_s > 0 else None, check_limit=check_limit)
         super().__init__(model, dt, limit)
-        if self._factor_is_solve or self.mass_scale > 0:
+        if self._factor_per_step_length:
             self._factor(dt, model.rest_vertices_um, self.K0)
         else:
             self._take_step_length(dt)
@@ -440,6 +440,12 @@ class ViscousSolver(Solver):
         """The factor is the step's solve (K_v constant: the ``linear`` law, or no viscosity), not a
         preconditioner of it."""
         return self.rates.constant or self.tau_s == 0
+
+    @property
+    def _factor_per_step_length(self) -> bool:
+        """Each step length gets its own factor: where the factor is the solve, or holds M/dt
+        (``damped``); else :meth:`_take_step_length` keeps it."""
+        return self._factor_is_solve or self.mass_scale > 0
 
     def _take_step_length(self, dt: float) -> None:
         """A new step length with the factor kept: where the factor only preconditions the solve
@@ -647,14 +653,14 @@ class ViscousSolver(Solver):
         m = self.model
         x = state.vertices_um()
         dt = float(dt) if dt is not None else self.dt0_s * self.stride
-        if dt != self._dt and not self._refactor and not (self._factor_is_solve or self.mass_scale > 0):
-            self._take_step_length(dt)  # the recovery stride, a backoff: the factor still preconditions
-        if dt != self._dt or self._refactor:  # a backoff or the recovery stride (with mass), a drifted shape
+        if self._refactor or (dt != self._dt and self._factor_per_step_length):  # a drifted shape, a new dt
             try:
                 self._factor(dt, x)
             except np.linalg.LinAlgError as exc:
                 raise InstabilityError(state.step, state.time_s, "the viscous operator is not positive definite on "
                                        f"this shape (non-finite or degenerate triangles): {exc}") from None
+        elif dt != self._dt:  # the stride, a backoff: the factor still preconditions
+            self._take_step_length(dt)
         self._follow_trap(control)
         f = state.forces_pN()
         center = control.trap_center_um if control is not None else None

@@ -98,7 +98,7 @@ class Stepper:
         #: ``hold``'s time + the solver's delay on; 1 until then); budgets, check intervals and the
         #: retrace cadence stay counted in nominal steps (docs/physics.md §9.3)
         self.stride = 1
-        self._recovery_from_s: float | None = None
+        self._stride_from_s: float | None = None
         #: nominal steps taken (each step adds its stride; restored with the state)
         self.nominal_steps = 0
 
@@ -168,9 +168,9 @@ class Stepper:
         until the next change (``stride``; a schedule's next knot, which the loop's steps land on),
         from ``time_s`` + the solver's ``recovery_delay_s`` on steps of its ``recovery_stride``
         nominal steps, where it has them (docs/physics.md §9.3)."""
-        self.stride, self._recovery_from_s = 1, None
+        self.stride, self._stride_from_s = 1, None
         if stride and hasattr(self.solver, "recovery_stride"):
-            self._recovery_from_s = time_s + self.solver.recovery_delay_s
+            self._stride_from_s = time_s + self.solver.recovery_delay_s
 
     def update_terms(self) -> None:
         """Hand the Control to every term (after a schedule changed it)."""
@@ -317,8 +317,8 @@ class Stepper:
             n = min(self.check_every, max_steps - done)
             if chunk is not None:
                 n = max(1, min(n, chunk(state)))
-            if self._recovery_from_s is not None and state.time_s >= self._recovery_from_s - 1e-6 * self.dt_s:
-                self.stride, self._recovery_from_s = max(1, int(self.solver.recovery_stride(self.dt_s))), None
+            if self._stride_from_s is not None and state.time_s >= self._stride_from_s - 1e-6 * self.dt_s:
+                self.stride, self._stride_from_s = max(1, int(self.solver.recovery_stride(self.dt_s))), None
             snap = self._snapshot(state)
             stride, steps = self.stride, max(1, n // self.stride)  # n nominal steps, in steps of ``stride``
             if n < stride:  # the last nominal steps before a knot or the budget's end: one step of them
