@@ -9,8 +9,8 @@ H_i = M_i/A_i, and the energy is
     E = Σ_i 2κ (H_i − H0_i)² A_i  = Σ_i 2κ (M_i − H0_i A_i)² / A_i,
 
 the discrete form of (κ/2)∫(2H − 2H0)² dA (docs/physics.md §5) with H0_i = H_i of the rest shape.
-Passes: vertex areas (faces), dihedral angles and M (edges), per-vertex coefficients, then the
-forces of the curvature part (edges) and of the area part (faces).
+Passes: dihedral angles, M and the vertex areas (edges), per-vertex coefficients, then the forces
+of the curvature part (edges) and of the area part (faces).
 Edge data: ``edges[e] = (a, b)``, ``opposite[e] = (c, d)`` with faces (a, b, c) and (b, a, d)
 wound outward. Units: µm, κ in pN·µm, forces pN, energy pN·µm.
 """
@@ -27,14 +27,11 @@ wp.set_module_options({"enable_backward": False})  # forward only: nothing here 
 
 
 @wp.func
-def _dihedral(a: Any, b: Any, c: Any, d: Any):
-    """Signed dihedral angle of edge (a, b) between faces (a, b, c) and (b, a, d): atan2(s, c) of
-    s = (n1 × n2)·ê, c = n1·n2, taken as atan(s/c) where c > |s| (|θ| < 45°, the smooth surface:
-    within an ulp of atan2 at half its cost on the CPU)."""
-    e = b - a
-    n1 = wp.cross(e, c - a)
-    n2 = wp.cross(a - b, d - b)
-    l = wp.length(e)
+def _dihedral(e: Any, l: Any, n1: Any, n2: Any):
+    """Signed dihedral angle of edge e = b − a (length l) between faces (a, b, c) and (b, a, d)
+    of normals n1 = e × (c − a), n2 = (a − b) × (d − b): atan2(s, c) of s = (n1 × n2)·ê,
+    c = n1·n2, taken as atan(s/c) where c > |s| (|θ| < 45°, the smooth surface: within an ulp of
+    atan2 at half its cost on the CPU)."""
     s = wp.dot(wp.cross(n1, n2), e) / l
     co = wp.dot(n1, n2)
     if co > wp.abs(s):
@@ -43,42 +40,37 @@ def _dihedral(a: Any, b: Any, c: Any, d: Any):
 
 
 @wp.kernel
-def bending_vertex_area(x: wp.array(dtype=Any), faces: wp.array(dtype=wp.vec3i), vertex_area: wp.array(dtype=Any)):
-    """A_i += A_f/3 over the faces of each vertex (zeroed by the caller)."""
-    t = wp.tid()
-    i = faces[t][0]
-    j = faces[t][1]
-    k = faces[t][2]
-    p0 = x[i]
-    a3 = wp.length(wp.cross(x[j] - p0, x[k] - p0)) / type(p0[0])(6.0)
-    wp.atomic_add(vertex_area, i, a3)
-    wp.atomic_add(vertex_area, j, a3)
-    wp.atomic_add(vertex_area, k, a3)
-
-
-@wp.kernel
 def bending_edge_curvature(
     x: wp.array(dtype=Any),
     edges: wp.array(dtype=wp.vec2i),
     opposite: wp.array(dtype=wp.vec2i),
     mean_curvature_int: wp.array(dtype=Any),
+    vertex_area: wp.array(dtype=Any),
     theta: wp.array(dtype=Any),
 ):
-    """θ_e of each edge, and M_i += ¼ ℓθ on both of its ends (M zeroed by the caller)."""
+    """θ_e of each edge, M_i += ¼ ℓθ and A_i += (A_f1 + A_f2)/6 on both of its ends (each face
+    of a vertex reaches it through two of its edges: A_i = Σ A_f/3); M and A zeroed by the
+    caller."""
     ei = wp.tid()
     ia = edges[ei][0]
     ib = edges[ei][1]
     a = x[ia]
     b = x[ib]
-    l = wp.length(b - a)
+    e = b - a
+    l = wp.length(e)
     if l < type(l)(1.0e-12):
         theta[ei] = type(l)(0.0)
         return
-    th = _dihedral(a, b, x[opposite[ei][0]], x[opposite[ei][1]])
+    n1 = wp.cross(e, x[opposite[ei][0]] - a)
+    n2 = wp.cross(a - b, x[opposite[ei][1]] - b)
+    th = _dihedral(e, l, n1, n2)
     theta[ei] = th
     m = type(l)(0.25) * l * th
+    a6 = (wp.length(n1) + wp.length(n2)) / type(l)(12.0)
     wp.atomic_add(mean_curvature_int, ia, m)
     wp.atomic_add(mean_curvature_int, ib, m)
+    wp.atomic_add(vertex_area, ia, a6)
+    wp.atomic_add(vertex_area, ib, a6)
 
 
 @wp.kernel
@@ -186,8 +178,7 @@ def bending_energy(
     energy[i] = type(kappa)(2.0) * kappa * dm * dm / a
 
 
-overload(bending_vertex_area, x="v[]", vertex_area="s[]")
-overload(bending_edge_curvature, x="v[]", mean_curvature_int="s[]", theta="s[]")
+overload(bending_edge_curvature, x="v[]", mean_curvature_int="s[]", vertex_area="s[]", theta="s[]")
 overload(bending_coefficients, mean_curvature_int="s[]", vertex_area="s[]", rest_curvature="s[]", kappa="s",
          coef_m="s[]", coef_a="s[]")
 overload(bending_edge_force, x="v[]", theta="s[]", coef_m="s[]", f="v[]")

@@ -38,7 +38,7 @@ def test_bending_is_launched_only_when_kappa_is_positive():
     s0, _, t0 = run_counted(base(membrane={"bending_modulus_pN_um": 0.0}))
     s1, _, t1 = run_counted(base(membrane={"bending_modulus_pN_um": 0.2}))
     assert "bending" not in t0 and "bending" not in s0["terms"]
-    assert t1["bending"] >= 5 * s1["steps"] and "bending" in s1["terms"]  # five kernels a step
+    assert t1["bending"] >= 4 * s1["steps"] and "bending" in s1["terms"]  # four kernels a step
     assert t0["elastic"] > 0 and t1["elastic"] > 0
 
 

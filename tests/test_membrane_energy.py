@@ -159,6 +159,35 @@ def test_bending_rest_sphere_carries_no_force_and_curvature_is_one_over_radius()
     assert abs(np.average(h, weights=model.vertex_area0_um2) * RHO_UM - 1.0) < 2e-3
 
 
+def test_bending_energy_and_curvature_match_a_numpy_reference():
+    # reference: Jülicher's discretization written out independently on a deformed level-3 shape —
+    # A_i = Σ_{faces ∋ i} A_f/3 from the faces, θ_e = atan2((n1 × n2)·ê, n1·n2) from each edge's two
+    # faces found by their shared vertices, M_i = ¼ Σ_{e ∋ i} ℓ_e θ_e, E = Σ 2κ (M_i − H0_i A_i)²/A_i
+    model = _model(level=3)
+    term = BendingTerm(model, KAPPA)
+    x = _deformed(model)
+    faces = model.faces
+    n_face = np.cross(x[faces[:, 1]] - x[faces[:, 0]], x[faces[:, 2]] - x[faces[:, 0]])
+    area = np.zeros(len(x))
+    np.add.at(area, faces.ravel(), np.repeat(0.5 * np.linalg.norm(n_face, axis=1) / 3.0, 3))
+    by_edge = {}
+    for f, (i, j, k) in enumerate(faces):
+        for a, b in ((i, j), (j, k), (k, i)):
+            by_edge.setdefault((min(a, b), max(a, b)), []).append((f, a, b))
+    m_int = np.zeros(len(x))
+    for (a, b), sides in by_edge.items():
+        (f1, a1, b1), (f2, _, _) = sides
+        e = x[b1] - x[a1]  # along face f1's winding: its normal, then the neighbour's
+        n1, n2 = n_face[f1], n_face[f2]
+        theta = np.arctan2(np.cross(n1, n2) @ e / np.linalg.norm(e), n1 @ n2)
+        m_int[[a, b]] += 0.25 * np.linalg.norm(e) * theta
+    h0 = term.rest_mean_curvature_per_um
+    st = State(model, x)
+    assert np.allclose(term.mean_curvature_per_um(st), m_int / area, rtol=1e-12, atol=1e-12)
+    expected = float(np.sum(2.0 * KAPPA * (m_int - h0 * area) ** 2 / area))
+    assert term.energy(st) == pytest.approx(expected, rel=1e-11)
+
+
 def _skalak_density_reference(lam1, lam2, g, c):
     """W of Skalak et al. (1973) from the principal stretches: I1 = λ1² + λ2² − 2, I2 = λ1²λ2² − 1."""
     i1, i2 = lam1 ** 2 + lam2 ** 2 - 2.0, (lam1 * lam2) ** 2 - 1.0

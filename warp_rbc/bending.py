@@ -37,12 +37,18 @@ class BendingTerm(Term):
         self._h0 = wp.array(self.rest_mean_curvature_per_um.astype(model.np_dtype), dtype=dt, device=dev)
 
     def _accumulate(self, x):
+        """M_i and A_i of the shape ``x`` (a Warp array) into the scratch ``_m``, ``_a``."""
         m = self.model
         self._m.zero_()
         self._a.zero_()
-        launch(K.bending_vertex_area, m.n_faces, [x, m.arrays.faces, self._a], m.device)
-        launch(K.bending_edge_curvature, m.n_edges, [x, m.arrays.edges, m.arrays.edge_opposite, self._m, self._theta],
-               m.device)
+        launch(K.bending_edge_curvature, m.n_edges,
+               [x, m.arrays.edges, m.arrays.edge_opposite, self._m, self._a, self._theta], m.device)
+
+    def _curvature_pass(self, state):
+        m = self.model
+        return [self._m.zero_, self._a.zero_,
+                launch_cmd(K.bending_edge_curvature, m.n_edges,
+                           [state.x, m.arrays.edges, m.arrays.edge_opposite, self._m, self._a, self._theta], m.device)]
 
     def _record(self, state):
         m = self.model
@@ -51,21 +57,20 @@ class BendingTerm(Term):
         mi, ai, cm, ca = (wp.zeros(n, dtype=dt, device=dev) for _ in range(4))
         theta = wp.zeros(m.n_edges, dtype=dt, device=dev)
         return [mi.zero_, ai.zero_,
-                launch_cmd(K.bending_vertex_area, m.n_faces, [state.x, m.arrays.faces, ai], dev),
-                launch_cmd(K.bending_edge_curvature, m.n_edges, [state.x, m.arrays.edges, m.arrays.edge_opposite, mi, theta], dev),
+                launch_cmd(K.bending_edge_curvature, m.n_edges,
+                           [state.x, m.arrays.edges, m.arrays.edge_opposite, mi, ai, theta], dev),
                 launch_cmd(K.bending_coefficients, n, [mi, ai, self._h0, self.kappa, cm, ca], dev),
                 launch_cmd(K.bending_edge_force, m.n_edges, [state.x, m.arrays.edges, m.arrays.edge_opposite, theta, cm, state.f], dev),
                 launch_cmd(K.bending_face_force, m.n_faces, [state.x, m.arrays.faces, ca, state.f], dev)]
 
     def mean_curvature_per_um(self, state: State) -> np.ndarray:
         """H_i on the current shape (1/µm)."""
-        self._accumulate(state.x)
+        self.run_pass(state, "curvature", lambda: self._curvature_pass(state))
         return self._m.numpy().astype(np.float64) / self._a.numpy().astype(np.float64)
 
     def energy(self, state):
-        self._accumulate(state.x)
-        launch(K.bending_energy, self.model.n_vertices, [self._m, self._a, self._h0, self.kappa, self._e],
-               self.model.device)
+        self.run_pass(state, "energy", lambda: self._curvature_pass(state) + [launch_cmd(
+            K.bending_energy, self.model.n_vertices, [self._m, self._a, self._h0, self.kappa, self._e], self.model.device)])
         return float(np.sum(self._e.numpy(), dtype=np.float64))
 
     def describe(self):
