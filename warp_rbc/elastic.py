@@ -81,7 +81,8 @@ class MembraneTerm(Term):
 
     def energy(self, state: State) -> float:
         kernel = CST_KERNELS[self.name][1]
-        launch(kernel, self.model.n_faces, self._args(state, self._energy), self.model.device)
+        self.run_pass(state, "energy", lambda: [launch_cmd(kernel, self.model.n_faces, self._args(state, self._energy),
+                                                           self.model.device)])
         return float(np.sum(self._energy.numpy(), dtype=np.float64))
 
     def describe(self):
@@ -124,8 +125,8 @@ class SpringTerm(Term):
 
     def energy(self, state):
         m = self.model
-        launch(K.spring_energy, m.n_edges, [state.x, m.arrays.edges, *self._arrays, self._law, self._energy],
-               m.device)
+        self.run_pass(state, "energy", lambda: [launch_cmd(K.spring_energy, m.n_edges, [
+            state.x, m.arrays.edges, *self._arrays, self._law, self._energy], m.device)])
         return float(np.sum(self._energy.numpy(), dtype=np.float64))
 
     def describe(self):
@@ -151,8 +152,8 @@ class LocalAreaTerm(Term):
 
     def energy(self, state):
         m = self.model
-        launch(K.local_area_energy, m.n_faces, [state.x, m.arrays.faces, m.arrays.face_area0_um2, self.modulus,
-                                                self._energy], m.device)
+        self.run_pass(state, "energy", lambda: [launch_cmd(K.local_area_energy, m.n_faces, [
+            state.x, m.arrays.faces, m.arrays.face_area0_um2, self.modulus, self._energy], m.device)])
         return float(np.sum(self._energy.numpy(), dtype=np.float64))
 
     def describe(self):
