@@ -14,9 +14,7 @@ from warp_rbc.cli import main
 from warp_rbc.errors import SceneError
 from warp_rbc.executors import make_runner
 from warp_rbc.fit import (
-    DEFAULT_DIFF_STEP,
     DEFAULT_STEP_TOLERANCE,
-    FitData,
     ForwardModel,
     ForwardTask,
     _WarmEntry,
@@ -90,66 +88,6 @@ def test_settled_stop_costs_no_accuracy(normal_data, normal_fit):
         off = abs(normal_fit["best"][key] - full["best"][key]) / full["standard_error"][key]
         assert off < 2 * DEFAULT_STEP_TOLERANCE, (key, off)
     assert normal_fit["forward_runs"] < full["forward_runs"]
-
-
-def _closed_form_axis_um(d_um, eh, rho):
-    """A smooth, nonlinear stand-in for the forward model: 2ρ + 0.05 (1 + D) ρ²/Eh (µm)."""
-    return 2.0 * rho + 0.05 * (1.0 + d_um) * rho**2 / eh
-
-
-def _closed_form_runner(fn, tasks):
-    """A runner that answers each forward task from :func:`_closed_form_axis_um` (no simulation)."""
-    out = []
-    for t in tasks:
-        o = t.overrides
-        axis = _closed_form_axis_um(o["trap.separation_um"], o["membrane.Eh_uN_per_m"], o["cell.radius_um"])
-        out.append({"major_axis_um": axis, "mode": "closed form", "converged": True, "warm_start": False,
-                    "retried_cold": False, "steps": 0, "retraces": 0, "wall_time_s": 0.0, "vertices_um": None})
-    return out
-
-
-def test_broyden_updates_reach_the_optimum_with_fewer_runs_and_differenced_errors():
-    # reference: noise-free data of a closed-form model, so the optimum is the generating set; the
-    # Broyden-updated Jacobian must reach it as the differenced one does (within the settled stop's
-    # 0.05 standard errors, twice over), with fewer forward runs, and its standard errors must be
-    # those of forward differences at the optimum — rebuilt here from the runs the report lists
-    d = np.asarray(PAPER_SEPARATIONS_UM)
-    truth = (15.99, 3.554)
-    data = FitData(d, _closed_form_axis_um(d, *truth), np.full(d.size, SIGMA_UM))
-    start = {"membrane.Eh_uN_per_m": 15.99 * 1.3, "cell.radius_um": 3.554 * 0.9}
-    reports = {how: fit(SCENE, data, PARAMS, overrides={**FAST, **start}, runner=_closed_form_runner,
-                        jacobian_update=how, compare_analytic=False) for how in ("broyden", "difference")}
-    for how, r in reports.items():
-        assert r["success"] and "standard errors" in r["message"], (how, r["message"])
-        for key, t in zip(PARAMS, truth):
-            assert abs(r["best"][key] - t) < 2 * DEFAULT_STEP_TOLERANCE * r["standard_error"][key], (how, key, r["best"])
-    assert reports["broyden"]["forward_runs"] < reports["difference"]["forward_runs"]
-    r = reports["broyden"]
-    best = np.array([r["best"][k] for k in PARAMS])
-    scale = np.array([r["start"][k] for k in PARAMS])
-
-    def axis_at(values, x):
-        """The listed run at the parameters ``values`` (to round-off) and separation x."""
-        (hit,) = [run["major_axis_um"] for run in r["runs"] if run["separation_um"] == x and np.allclose(
-            [run["params"][k] for k in PARAMS], values, rtol=1e-13, atol=0.0)]
-        return hit
-
-    h = DEFAULT_DIFF_STEP * np.maximum(np.abs(best / scale), 1.0)
-    jac = np.array([[(axis_at(best + np.eye(2)[i] * h[i] * scale, x) - axis_at(best, x)) / (h[i] * SIGMA_UM)
-                     for i in range(2)] for x in d])
-    cov = np.linalg.inv(jac.T @ jac) * np.outer(scale, scale)
-    assert np.allclose(r["covariance"], cov, rtol=1e-9)
-
-
-def test_an_unknown_jacobian_update_is_refused_before_any_run():
-    d = np.asarray(PAPER_SEPARATIONS_UM)
-    data = FitData(d, _closed_form_axis_um(d, 15.99, 3.554), np.full(d.size, SIGMA_UM))
-
-    def runner(fn, items):  # pragma: no cover - must not be reached
-        raise AssertionError("a forward run started")
-
-    with pytest.raises(SceneError, match="--jacobian"):
-        fit(SCENE, data, PARAMS, overrides=FAST, runner=runner, jacobian_update="secant")
 
 
 def test_warm_start_extrapolates_linearly_in_the_parameters():

@@ -317,8 +317,7 @@ def cmd_fit(args) -> int:
     params = [p.strip() for p in args.params.split(",") if p.strip()]
     out = check_out_dir(_out_dir(args, path))
     options = {"overrides": overrides, "mode": args.mode, "device": args.device, "bounds": _parse_bounds(args.bounds),
-               "diff_step": args.diff_step, "step_tolerance": args.step_tolerance, "max_nfev": args.max_nfev,
-               "jacobian_update": args.jacobian}
+               "diff_step": args.diff_step, "step_tolerance": args.step_tolerance, "max_nfev": args.max_nfev}
     from .io import OutputFolder
 
     with make_runner(args.executor) as runner, OutputFolder(out, "fit", fresh=False):
@@ -423,9 +422,6 @@ def build_parser() -> argparse.ArgumentParser:
                       help="stop when the next Gauss-Newton step is below this many standard errors (default 0.05; "
                            "0: only the least-squares tolerances)")
     fitp.add_argument("--max-nfev", type=int, default=None, help="limit on least-squares evaluations")
-    fitp.add_argument("--jacobian", choices=["broyden", "difference"], default="broyden",
-                      help="broyden (default): forward differences at the start and where the fit settles, Broyden's "
-                           "update between (fewer forward runs); difference: forward differences at every point")
     fitp.add_argument("--executor", default="local", help=EXECUTOR_HELP + " (default local: all cores)")
     bench = sub.add_parser("bench", help="speed against accuracy: error vs wall time of each knob; bench.csv/json/png")
     common(bench)

@@ -6,11 +6,7 @@ are comments). Model: one simulation per distinct separation (``trap.separation_
 mode or the one asked for. Fit: weighted least squares (``scipy.optimize.least_squares``, trust
 region reflective, bounds) on residuals (model − data)/σ; with a ``std_um`` column the errors are
 taken as absolute, without one σ = 1 and the covariance is scaled by the reduced χ². Standard
-errors and correlations come from the Jacobian at the optimum, cov = (JᵀJ)⁻¹, always by forward
-differences there. Between the start and the optimum the Jacobian follows the fit by Broyden's
-rank-1 update where the last one predicted the step's change of the residuals well (no forward
-runs), by forward differences where it did not (``jacobian_update``); a stop on an updated
-Jacobian is checked again on a differenced one.
+errors and correlations come from the Jacobian at the optimum, cov = (JᵀJ)⁻¹.
 
 Speed: the runs of one forward pass (all separations, and in a Jacobian pass every parameter's
 shifted point as well) are independent and a runner (executors.py) maps them over processes or a
@@ -50,17 +46,6 @@ DEFAULT_XTOL = 1e-5
 # the fit ends when the next Gauss–Newton step is below this fraction of every standard error: the
 # forward-difference Jacobian (DEFAULT_DIFF_STEP) alone moves that step by ~2 % of σ near the optimum
 DEFAULT_STEP_TOLERANCE = 0.05
-# how the Jacobian follows the fit between points: "broyden" — forward differences at the start,
-# Broyden's rank-1 update by each accepted step the last Jacobian predicted well (BROYDEN_MISFIT),
-# forward differences where it did not and where the fit settles (the stop is checked, and the
-# covariance taken, on a differenced Jacobian); "difference" — forward differences at every point
-JACOBIAN_UPDATES = ("broyden", "difference")
-DEFAULT_JACOBIAN_UPDATE = "broyden"
-# the Broyden update is taken where the last Jacobian predicted the step's change of the residuals
-# to within this fraction (the model is linear enough over the step), else forward differences
-BROYDEN_MISFIT = 0.3
-# fits resumed from a stop that the differenced Jacobian did not confirm, at most
-MAX_RESTARTS = 5
 # limits of a data file, with their reasons: each distinct separation is one forward run in every
 # pass of the fit (≈ 2–10 s each at the balanced preset), so more than MAX_SEPARATIONS would run
 # for hours; repeated measurements at a separation cost nothing but are capped at MAX_DATA_ROWS
@@ -379,7 +364,7 @@ def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_P
         device: str = "cpu", bounds: dict[str, tuple[float, float]] | None = None,
         diff_step: float = DEFAULT_DIFF_STEP, xtol: float = DEFAULT_XTOL,
         step_tolerance: float = DEFAULT_STEP_TOLERANCE, max_nfev: int | None = None,
-        jacobian_update: str = DEFAULT_JACOBIAN_UPDATE, warm_start: bool = True, x_scale="jac",
+        warm_start: bool = True, x_scale="jac",
         compare_analytic: bool = True, out_dir: str | Path | None = None, title: str | None = None,
         quiet: bool = True, warm_starts: dict | None = None) -> dict[str, Any]:
     """Fit ``params`` (dotted scene keys; start = the scene's values after ``overrides``) to ``data``.
@@ -416,8 +401,6 @@ def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_P
         raise SceneError(source, "--diff-step", f"{diff_step!r}", "a positive relative step, e.g. 1e-3")
     if not step_tolerance >= 0:
         raise SceneError(source, "--step-tolerance", f"{step_tolerance!r}", "a fraction of a standard error >= 0")
-    if jacobian_update not in JACOBIAN_UPDATES:
-        raise SceneError(source, "--jacobian", f"unknown Jacobian update {jacobian_update!r}", ", ".join(JACOBIAN_UPDATES))
     run = runner or (lambda fn, items: [fn(t) for t in items])
     separations, index = np.unique(data.separation_um, return_inverse=True)
     model = ForwardModel(str(scene_path), params, separations, base, run, device, warm_start)
@@ -447,71 +430,39 @@ def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_P
     model.on_pass = after_pass
 
     lb, ub = lo / start, hi / start
-    last = {}  # the Jacobian at the last point: u, residuals f, jac, differenced (True) or updated
+    last = {}
 
     def residuals(u):
         return (model(u * start)[index] - y) / sigma
 
-    def differenced(u):
+    def jacobian(u):
         """Forward differences, all parameters' runs in one pass, each started from the run at u."""
         f0 = residuals(u)
         h = diff_step * np.maximum(np.abs(u), 1.0)
         h = np.where(u + h > ub, -h, h)
         shifted = model.evaluate([(u + np.eye(len(u))[i] * h[i]) * start for i in range(len(u))])
         jac = ((shifted[:, index] - y) / sigma - f0).T / h
-        last.update(u=u.copy(), f=f0, jac=jac, differenced=True)
+        last.update(u=u.copy(), jac=jac)
         return jac
 
-    def jacobian(u):
-        """At an accepted point: Broyden's update of the last Jacobian by the step to u (Dennis &
-        Schnabel, *Numerical Methods for Unconstrained Optimization*, §8.1: J += (Δf − J Δu)Δuᵀ/ΔuᵀΔu,
-        no forward runs) where J predicted Δf within BROYDEN_MISFIT, else forward differences (and
-        at the first point, and always with ``jacobian_update`` "difference")."""
-        if "u" in last and np.array_equal(last["u"], u):
-            return last["jac"]
-        if jacobian_update == "broyden" and "u" in last:
-            f0 = residuals(u)
-            du, df = u - last["u"], f0 - last["f"]
-            miss = df - last["jac"] @ du
-            if np.linalg.norm(miss) <= BROYDEN_MISFIT * np.linalg.norm(df):
-                jac = last["jac"] + np.outer(miss, du) / float(du @ du)
-                last.update(u=u.copy(), f=f0, jac=jac, differenced=False)
-                return jac
-        return differenced(u)
-
-    def is_settled(u, f, jac) -> bool:
-        """The Gauss–Newton step from u moves every parameter by less than ``step_tolerance`` of
-        its standard error: the model's own noise is all that is left."""
+    def stop_when_settled(intermediate_result):
+        """Stop once the Gauss–Newton step from here moves every parameter by less than
+        ``step_tolerance`` of its standard error: the model's own noise is all that is left."""
+        u, f = intermediate_result.x, intermediate_result.fun
+        if "u" not in last or not np.array_equal(last["u"], u):
+            return
+        jac = last["jac"]
         step = np.clip(u - np.linalg.pinv(jac) @ f, lb, ub) - u
         cov = np.linalg.pinv(jac.T @ jac)
         if data.std_um is None and data.n_points > len(params):
             cov = cov * float(f @ f) / (data.n_points - len(params))
-        return bool(np.all(np.abs(step) <= step_tolerance * np.sqrt(np.clip(np.diag(cov), 0.0, None))))
-
-    def stop_when_settled(intermediate_result):
-        u, f = intermediate_result.x, intermediate_result.fun
-        if "u" in last and np.array_equal(last["u"], u) and is_settled(u, f, last["jac"]):
+        if np.all(np.abs(step) <= step_tolerance * np.sqrt(np.clip(np.diag(cov), 0.0, None))):
             raise StopIteration
 
-    u0, nfev, njev = np.ones(len(params)), 0, 0
-    for _ in range(MAX_RESTARTS + 1):  # a stop on an updated Jacobian is checked on a differenced one
-        res = least_squares(residuals, u0, jac=jacobian, bounds=(lb, ub), method="trf",
-                            x_scale=x_scale, xtol=xtol, ftol=xtol**2, gtol=1e-10,
-                            max_nfev=None if max_nfev is None else max(max_nfev - nfev, 1),
-                            callback=stop_when_settled)
-        nfev, njev = nfev + int(res.nfev), njev + int(res.njev or 0)
-        if not (res.status == -2 and not last["differenced"]):
-            break
-        if is_settled(res.x, res.fun, differenced(res.x)) or (max_nfev is not None and nfev >= max_nfev):
-            break
-        u0 = res.x
-    if not np.array_equal(last.get("u"), res.x) or not last["differenced"]:
-        differenced(res.x)  # the standard errors come from differences at the optimum
-    res.jac = last["jac"]
-    settled = res.status == -2 and is_settled(res.x, res.fun, res.jac)
-    if res.status == -2 and not settled:  # the evaluations or restarts ran out before a confirmed stop
-        res.message = (f"stopped unconfirmed: the Gauss–Newton step on the differenced Jacobian is not below "
-                       f"{step_tolerance:g} standard errors (max_nfev or {MAX_RESTARTS} restarts reached)")
+    res = least_squares(residuals, np.ones(len(params)), jac=jacobian, bounds=(lb, ub), method="trf",
+                        x_scale=x_scale, xtol=xtol, ftol=xtol**2, gtol=1e-10, max_nfev=max_nfev,
+                        callback=stop_when_settled)
+    settled = res.status == -2
     best = res.x * start
     n, p = data.n_points, len(params)
     chi2 = float(np.sum(res.fun**2))
@@ -544,7 +495,7 @@ def fit(scene_path: str | Path, data: FitData, params: Sequence[str] = DEFAULT_P
         "success": bool(res.success or settled), "status": int(res.status),
         "message": (f"the Gauss–Newton step is below {step_tolerance:g} standard errors" if settled
                     else str(res.message)),
-        "nfev": nfev, "njev": njev, "jacobian_update": jacobian_update,
+        "nfev": int(res.nfev), "njev": int(res.njev) if res.njev is not None else None,
         "forward_passes": model.n_passes, "forward_runs": model.n_runs, "warm_started_runs": model.n_warm,
         "unconverged_runs": model.unconverged, "run_wall_time_s": model.run_wall_time_s, "runs": model.runs,
         "diff_step": diff_step, "executor": getattr(runner, "spec", "local:1" if runner is None else "custom"),
