@@ -14,7 +14,7 @@ import numpy as np
 import warp as wp
 
 from .kernels import bending as K
-from .launches import launch, launch_cmd
+from .launches import launch_cmd
 from .model import Model, State
 from .term import Term
 
@@ -31,24 +31,19 @@ class BendingTerm(Term):
         self._a = wp.zeros(n, dtype=dt, device=dev)
         self._e = wp.zeros(n, dtype=dt, device=dev)
         self._theta = wp.zeros(model.n_edges, dtype=dt, device=dev)
-        self._accumulate(model.arrays.rest_vertices_um)
+        for call in self._curvature_calls(model.arrays.rest_vertices_um, self._m, self._a, self._theta):
+            call()
         m_int, area = self._m.numpy().astype(np.float64), self._a.numpy().astype(np.float64)
         self.rest_mean_curvature_per_um = m_int / area
         self._h0 = wp.array(self.rest_mean_curvature_per_um.astype(model.np_dtype), dtype=dt, device=dev)
 
-    def _accumulate(self, x):
-        """M_i and A_i of the shape ``x`` (a Warp array) into the scratch ``_m``, ``_a``."""
+    def _curvature_calls(self, x, m_int, area, theta):
+        """The curvature pass on the positions ``x`` (a Warp array): M_i into ``m_int``, A_i into
+        ``area``, θ_e into ``theta`` (cleared first), as recorded calls."""
         m = self.model
-        self._m.zero_()
-        self._a.zero_()
-        launch(K.bending_edge_curvature, m.n_edges,
-               [x, m.arrays.edges, m.arrays.edge_opposite, self._m, self._a, self._theta], m.device)
-
-    def _curvature_pass(self, state):
-        m = self.model
-        return [self._m.zero_, self._a.zero_,
+        return [m_int.zero_, area.zero_,
                 launch_cmd(K.bending_edge_curvature, m.n_edges,
-                           [state.x, m.arrays.edges, m.arrays.edge_opposite, self._m, self._a, self._theta], m.device)]
+                           [x, m.arrays.edges, m.arrays.edge_opposite, m_int, area, theta], m.device)]
 
     def _record(self, state):
         m = self.model
@@ -56,20 +51,18 @@ class BendingTerm(Term):
         n, dt, dev = m.n_vertices, m.scalar, m.device
         mi, ai, cm, ca = (wp.zeros(n, dtype=dt, device=dev) for _ in range(4))
         theta = wp.zeros(m.n_edges, dtype=dt, device=dev)
-        return [mi.zero_, ai.zero_,
-                launch_cmd(K.bending_edge_curvature, m.n_edges,
-                           [state.x, m.arrays.edges, m.arrays.edge_opposite, mi, ai, theta], dev),
+        return [*self._curvature_calls(state.x, mi, ai, theta),
                 launch_cmd(K.bending_coefficients, n, [mi, ai, self._h0, self.kappa, cm, ca], dev),
                 launch_cmd(K.bending_edge_force, m.n_edges, [state.x, m.arrays.edges, m.arrays.edge_opposite, theta, cm, state.f], dev),
                 launch_cmd(K.bending_face_force, m.n_faces, [state.x, m.arrays.faces, ca, state.f], dev)]
 
     def mean_curvature_per_um(self, state: State) -> np.ndarray:
         """H_i on the current shape (1/µm)."""
-        self.run_pass(state, "curvature", lambda: self._curvature_pass(state))
+        self.run_pass(state, "curvature", lambda: self._curvature_calls(state.x, self._m, self._a, self._theta))
         return self._m.numpy().astype(np.float64) / self._a.numpy().astype(np.float64)
 
     def energy(self, state):
-        self.run_pass(state, "energy", lambda: self._curvature_pass(state) + [launch_cmd(
+        self.run_pass(state, "energy", lambda: self._curvature_calls(state.x, self._m, self._a, self._theta) + [launch_cmd(
             K.bending_energy, self.model.n_vertices, [self._m, self._a, self._h0, self.kappa, self._e], self.model.device)])
         return float(np.sum(self._e.numpy(), dtype=np.float64))
 

@@ -9,6 +9,7 @@ them all, in order, with the launch counts of the launches it holds."""
 
 from __future__ import annotations
 
+import weakref
 from collections import Counter
 from contextlib import contextmanager
 from typing import Callable
@@ -51,6 +52,24 @@ def launch_cmd(kernel, dim: int, inputs: list, device) -> RecordedLaunch:
     Recorded inside :func:`counting_launches` blocks, each replay is counted in each of them."""
     cmd = wp.launch(kernel, dim=dim, inputs=inputs, device=device, record_cmd=True)
     return RecordedLaunch(cmd, kernel_name(kernel), tuple(_COUNTERS))
+
+
+class RecordedPasses:
+    """Passes (lists of recorded launches and array clears) kept per state and name, recorded by
+    :meth:`run` on first use and replayed after: a replay skips the argument packing of a direct
+    launch (about 140 µs for a generic kernel on the CPU). Forgotten with the state."""
+
+    def __init__(self):
+        self._by_state: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+    def run(self, state, name: str, record: Callable[[], list]) -> None:
+        """Run the pass ``name`` on ``state``; ``record()`` gives its calls the first time."""
+        passes = self._by_state.setdefault(state, {})
+        calls = passes.get(name)
+        if calls is None:
+            calls = passes[name] = record()
+        for call in calls:
+            call()
 
 
 #: CPU graphs (Warp's C++ replay of recorded operations) came with Warp 1.20

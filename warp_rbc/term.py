@@ -14,6 +14,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .launches import RecordedPasses
 from .model import Model, State
 
 
@@ -30,7 +31,7 @@ class Term:
     def __init__(self, model: Model):
         self.model = model
         self._programs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-        self._passes: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._passes = RecordedPasses()
 
     def program(self, state: State) -> list[Callable[[], Any]]:
         """The recorded calls of ``apply`` on ``state`` (recorded on first use)."""
@@ -44,20 +45,14 @@ class Term:
             call()
 
     def run_pass(self, state: State, what: str, record: Callable[[], list]) -> None:
-        """Run the calls of the pass ``what`` on ``state`` (an energy, a curvature), recorded by
-        ``record()`` on first use and replayed after: a replay skips the argument packing of a
-        direct launch."""
-        passes = self._passes.setdefault(state, {})
-        calls = passes.get(what)
-        if calls is None:
-            calls = passes[what] = record()
-        for call in calls:
-            call()
+        """Run the pass ``what`` on ``state`` (an energy, a curvature): recorded by ``record()``
+        on first use, replayed after (warp_rbc.launches.RecordedPasses)."""
+        self._passes.run(state, what, record)
 
     def invalidate(self) -> None:
         """Forget the recorded programs: the next ``apply`` records them anew."""
         self._programs = weakref.WeakKeyDictionary()
-        self._passes = weakref.WeakKeyDictionary()
+        self._passes = RecordedPasses()
 
     def _record(self, state: State) -> list[Callable[[], Any]]:  # pragma: no cover - abstract
         raise NotImplementedError

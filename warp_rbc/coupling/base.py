@@ -22,7 +22,7 @@ from ..errors import InstabilityError
 from ..constraints import Constraint
 from ..integrate import AUTO_SAFETY, Solver, StiffnessEstimate, largest_eigenvalue
 from ..kernels import integrate as KI
-from ..launches import capture, launch, launch_cmd
+from ..launches import RecordedPasses, capture, launch, launch_cmd
 from ..model import Model, State
 from ..term import Term, forces_of, stiffness_times
 from ..timeline import Schedule
@@ -94,7 +94,7 @@ class Stepper:
         #: parts one by one, the same launches)
         self.use_graphs = True
         self._graphs: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-        self._health_checks: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # recorded, per state
+        self._passes = RecordedPasses()  # the health check's, per state
         #: nominal steps per step: the solver's recovery stride while nothing changes (from
         #: ``hold``'s time + the solver's delay on; 1 until then); budgets, check intervals and the
         #: retrace cadence stay counted in nominal steps (docs/physics.md §9.3)
@@ -204,12 +204,8 @@ class Stepper:
         """Raise InstabilityError on NaN, inverted triangles or runaway energy; returns the energy."""
         m = self.model
         t_s = state.time_s if self.solver.physical_time else None
-        check = self._health_checks.get(state)
-        if check is None:
-            check = self._health_checks[state] = launch_cmd(
-                KI.face_health, m.n_faces, [state.x, m.arrays.faces, m.arrays.face_rest_normal, self._health], m.device)
-        self._health.zero_()
-        check()
+        self._passes.run(state, "health", lambda: [self._health.zero_, launch_cmd(
+            KI.face_health, m.n_faces, [state.x, m.arrays.faces, m.arrays.face_rest_normal, self._health], m.device)])
         inverted, nonfinite = (int(c) for c in self._health.numpy())
         if nonfinite:
             raise InstabilityError(state.step, t_s, f"non-finite positions (NaN or inf) on {nonfinite} faces")
