@@ -70,7 +70,7 @@ def main(argv=None):
         rate_warp = res.interface_events / t_warp
         rate_ref = events_ref / t_ref
         lines += [
-            f"{normals} surface; mesh: level {args.level} icosphere, {surface.n_faces} faces (convex: {tracer.convex}); "
+            f"{normals} surface; mesh: level {args.level} icosphere, {surface.n_faces} faces (hits: {tracer.walk}); "
             f"rays: {res.rays_traced} (2 beams x {args.rays}); max_events {args.max_events}",
             f"{'engine':<40}{'time (s)':>10}{'events':>10}{'events/s':>12}",
             f"{'warp_rbc (Warp kernel, ' + str(tracer.device) + ')':<40}{t_warp:>10.3f}{res.interface_events:>10d}"

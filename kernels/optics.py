@@ -37,6 +37,16 @@ outside of, with the ray–triangle test of Woop, Benthin & Wald, JCGT 2(1) 2013
 ``wp.mesh_query_ray`` uses, without its double-precision retry on an edge); a walk that does not end
 within ``WALK_STEPS`` faces falls back to the BVH query.
 
+A mesh that is convex but for pockets (a stretched cell dimpled at its held poles) keeps the walk
+where the hull certifies it (``WALK_POCKETS``): the host marks the faces of the shell's convex
+hull H; the others bound the pockets H minus the cell, and a second BVH holds only them. The
+whole of H lies behind the plane of a hull face, so (i) a branch from outside whose walk ends on
+a hull face met it first — every point before lies outside H; (ii) from inside the shell the first
+crossing is the first pocket face ahead, if one comes before the walk's crossing, else the walk's
+— a first crossing on a hull face leaves H, and a line leaves a convex set once; (iii) a branch
+that leaves a hull face and crosses no pocket face ahead leaves the cell for good. Anything else
+(a walk ending on a pocket face from outside, a branch that has passed a shell face) asks the BVH.
+
 Units: µm, mW, pN. ``PN_PER_MW`` = 1 mW / c in pN.
 """
 
@@ -53,6 +63,9 @@ DEGENERATE_BARY = 1.0e-5  # barycentric distance from a vertex below which a hit
 RING_SAMPLES = 8  # queries around a hit on a vertex for the faces that share it
 SAME_POINT = 10.0  # a child's hit closer than this many offsets to its parent's is the same point
 WALK_STEPS = 48  # faces a convex walk may visit before the BVH query takes over
+WALK_BVH = 0  # how trace_rays finds hits: every one by a BVH query,
+WALK_CONVEX = 1  # by the convex walk (a convex mesh),
+WALK_POCKETS = 2  # by the walk, certified against the pockets of a mesh convex but for them
 PASS_BUDGET = 64  # shell faces a ray may pass without meeting the smooth surface before the rest is dropped
 REACH_FACES = 3.0  # the smooth surface is sought along the line at most this many face widths (barycentric) away
 stack_scalar = wp.types.vector(length=STACK, dtype=wp.float32)
@@ -276,6 +289,25 @@ def convex_query(
 
 
 @wp.func
+def escapes_hull(
+    pocket_mesh: wp.uint64,
+    hull_face: wp.array(dtype=wp.int32),
+    face: int,
+    o: wp.vec3,
+    d: wp.vec3,
+    max_t: float,
+):
+    """A branch leaving the surface at ``face`` from ``o`` along ``d`` never comes back: the face
+    is one of the convex hull's and the line crosses no pocket face ahead, so every crossing
+    ahead is a hull face's, and the first of those (from inside the shell) takes it out of the
+    hull for good."""
+    gone = False
+    if hull_face[face] != 0:
+        gone = not wp.mesh_query_ray(pocket_mesh, o, d, max_t).result
+    return gone
+
+
+@wp.func
 def corner_neighbours(indices: wp.array(dtype=wp.int32), code: int):
     """The other two vertices of the face corner ``code`` = 3f + k (position k of face f in
     ``indices``): the face's next and previous vertex, in its winding."""
@@ -455,7 +487,7 @@ def trace_rays(
     offset_um: float,
     max_t_um: float,
     torque_center_um: wp.vec3,
-    convex: int,
+    walk: int,
     points_um: wp.array(dtype=wp.vec3),
     neighbours: wp.array(dtype=wp.int32),
     grid: wp.array(dtype=wp.int32),
@@ -466,6 +498,9 @@ def trace_rays(
     smooth: int,
     surface_um: wp.array(dtype=wp.vec3),
     vertex_normal: wp.array(dtype=wp.vec3),
+    pocket_mesh: wp.uint64,
+    pocket_face: wp.array(dtype=wp.int32),
+    hull_face: wp.array(dtype=wp.int32),
     vertex_force_pN: wp.array(dtype=wp.vec3),
     face_force_pN: wp.array(dtype=wp.vec3),
     ray_force_pN: wp.array(dtype=wp.vec3),
@@ -477,11 +512,15 @@ def trace_rays(
     """Trace ray ``tid``; outputs: vertex/face forces (atomic), and per ray the force and torque it
     exerted, the momentum flux it carried away (escaped branches) or left untraced (dropped
     branches: below ``min_power_fraction`` of the ray's power, or past ``max_events``), the
-    dropped power and the number of events. ``convex`` ≠ 0 (the host checked every dihedral) lets
-    branches that leave the surface escape without a query and finds hits by ``convex_query``
-    (``points_um`` the mesh's points, ``neighbours`` its face adjacency, ``grid`` the
-    ``radial_faces`` table of 6 × n_cube² cells about ``center_um``, ``r_mean_um`` and
-    ``r_max_um`` the mean and largest vertex distance from it). ``smooth`` ≠ 0: the mesh and
+    dropped power and the number of events. ``walk`` = WALK_CONVEX (the host checked every
+    dihedral) lets branches that leave the surface escape without a query and finds hits by
+    ``convex_query`` (``points_um`` the mesh's points, ``neighbours`` its face adjacency, ``grid``
+    the ``radial_faces`` table of 6 × n_cube² cells about ``center_um``, ``r_mean_um`` and
+    ``r_max_um`` the mean and largest vertex distance from it); ``walk`` = WALK_POCKETS (a mesh
+    that is convex but for pockets: ``hull_face`` ≠ 0 on the faces of its convex hull,
+    ``pocket_mesh`` the BVH of the others, ``pocket_face`` their face numbers) takes the walk's
+    hit where the hull and the pockets' BVH certify it, the BVH query where not (the same hits
+    as WALK_BVH, the module docstring). ``smooth`` ≠ 0: the mesh and
     ``points_um`` are the shell of ``outer_points`` about the surface's vertices ``surface_um``
     (unit normals ``vertex_normal``), and events happen on the smooth surface
     (``smooth_crossing``; the module docstring)."""
@@ -525,10 +564,22 @@ def trace_rays(
         hit_u = float(0.0)
         hit_v = float(0.0)
         hit_normal = wp.vec3(0.0)
-        if convex != 0:
+        if walk != WALK_BVH:
             status, hit_face, hit_t, hit_u, hit_v, hit_normal = convex_query(
                 points_um, indices, neighbours, grid, n_cube, center_um, r_mean_um, r_max_um, o, d, inside,
                 max_t_um)
+            if walk == WALK_POCKETS and status == 1:
+                if inside and ghosts == 0:
+                    # from inside the shell: the first crossing is a pocket face's, if one comes first
+                    qp = wp.mesh_query_ray(pocket_mesh, o, d, hit_t)
+                    if qp.result:
+                        hit_face = pocket_face[qp.face]
+                        hit_t = qp.t
+                        hit_u = qp.u
+                        hit_v = qp.v
+                        hit_normal = qp.normal
+                elif inside or hull_face[hit_face] == 0:
+                    status = -1  # entering at a pocket face (or from a passed shell face): ask the BVH
             hit = status == 1
         if status < 0:
             q = wp.mesh_query_ray(mesh, o, d, max_t_um)
@@ -667,11 +718,13 @@ def trace_rays(
                 co = event_um + offset_um * m
                 outside = entering
             if cp > 0.0:
-                if convex != 0 and outside:
+                if walk == WALK_CONVEX and outside:
                     out += PN_PER_MW * cp * cn * cd  # leaving a convex surface: it cannot come back
                 elif cp < threshold or sp >= STACK:
                     out += PN_PER_MW * cp * cn * cd
                     dropped += cp
+                elif walk == WALK_POCKETS and outside and escapes_hull(pocket_mesh, hull_face, face, co, cd, max_t_um):
+                    out += PN_PER_MW * cp * cn * cd  # what the BVH query would find: no hit
                 else:
                     st_o[sp] = co
                     st_d[sp] = cd

@@ -268,7 +268,7 @@ def test_tracer_matches_reference_on_concave_mesh(normals):
     beams = paper_beams(2.0, rays=1500)
     t = tracer(dented, beams, normals=normals)
     out = t.trace()
-    assert not t.convex
+    assert t.walk == "pockets"
     rays = t.rays
     from reference_tracer import trimesh_intersector
 
@@ -337,8 +337,9 @@ def test_net_force_symmetry_of_the_dual_trap(sphere4):
 @pytest.mark.parametrize("shape", ["ellipsoid", "dented"])
 def test_vertex_forces_match_numpy_reference(shape, normals):
     # The vertex forces themselves, not only their sum: on a convex ellipsoid (hits found by the
-    # convex walk) and on a dented sphere (BVH queries), each event's force spread on the hit face's
-    # vertices by barycentric weights, the kernel against the NumPy algorithm on trimesh's ray casts
+    # convex walk) and on a dented sphere (the walk certified against its pocket), each event's
+    # force spread on the hit face's vertices by barycentric weights, the kernel against the NumPy
+    # algorithm on trimesh's ray casts
     # (float64). Tolerance: float32 hit points (~1e-7 µm) move a hit's weights by ~1e-6 on faces a few
     # tenths of a µm wide, summed over the few rays that reach one vertex.
     unit = icosphere(1.0, 4)
@@ -350,7 +351,7 @@ def test_vertex_forces_match_numpy_reference(shape, normals):
         v *= (1.0 - 0.35 * np.exp(-(theta / 0.6) ** 2))[:, None]
     t = tracer(Surface(v, unit.faces), paper_beams(rays=600), normals=normals)
     out = t.trace()
-    assert t.convex == (shape == "ellipsoid")
+    assert t.walk == ("convex" if shape == "ellipsoid" else "pockets")
     from reference_tracer import trimesh_intersector
 
     mesh = trimesh.Trimesh(v, unit.faces, process=False)
@@ -368,20 +369,48 @@ def test_vertex_forces_match_numpy_reference(shape, normals):
 
 def test_convex_walk_gives_the_bvh_hits(sphere4):
     # The convex walk is a search, not an approximation: on a convex mesh it finds the faces the BVH
-    # query finds, so the forces are those of the BVH path (the tracer told the mesh is not convex)
-    # to float32 rounding of the barycentric weights.
+    # query finds, so the forces are those of the BVH path (the tracer told the mesh is not convex
+    # and has no pockets) to float32 rounding of the barycentric weights.
     beams = paper_beams(rays=3000)
     for v in (sphere4.vertices_um, sphere4.vertices_um * np.array([1.2, 0.9, 0.95]) + np.array([0.3, -0.2, 0.1])):
         walk = tracer(Surface(v, sphere4.faces), beams)
         bvh = tracer(Surface(v, sphere4.faces), beams)
-        bvh._is_convex = lambda _v: False
+        bvh._is_convex = bvh._find_pockets = lambda _v: False
         a, b = walk.trace(), bvh.trace()
-        assert walk.convex and not bvh.convex
+        assert (walk.walk, bvh.walk) == ("convex", "bvh")
         assert a.interface_events == b.interface_events
         scale = N1 * PN_PER_MW * walk.rays.power_mW.sum()
         assert np.linalg.norm(a.net_force_pN - b.net_force_pN) < 1e-6 * scale
         assert np.linalg.norm(a.net_torque_pN_um - b.net_torque_pN_um) < 1e-6 * scale * 3.86
         assert np.abs(a.vertex_force_pN - b.vertex_force_pN).max() < 1e-5 * np.abs(b.vertex_force_pN).max()
+
+
+@pytest.mark.parametrize("normals", ["smooth", "flat"])
+def test_walk_certified_against_pockets_gives_the_bvh_hits(sphere4, normals):
+    # A cell convex but for pockets (a stretched cell dimpled at its held poles, and a deep dimple
+    # at +z) keeps the walk where its convex hull certifies it: the same interface events and
+    # forces as BVH queries alone (the tracer told the mesh has no pockets). The walk alone, or the
+    # walk without the pockets' query from inside, misses events here; the guards for branches
+    # outside the cell (a walk ending on a pocket face, a branch leaving near a pocket's rim) are
+    # not reached by these rays.
+    v = sphere4.vertices_um * np.array([1.15, 0.95, 0.95])
+    r = np.linalg.norm(v, axis=1)
+    dimples = (0.06 * np.exp(-((1.0 - np.abs(v[:, 0]) / r) / 0.05) ** 2)
+               + 0.35 * np.exp(-((1.0 - v[:, 2] / r) / 0.2) ** 2))
+    v = v * (1.0 - dimples)[:, None] + np.array([0.2, -0.1, 0.15])
+    beams = paper_beams(5.07, rays=3000)
+    pockets = tracer(Surface(v, sphere4.faces), beams, normals=normals)
+    bvh = tracer(Surface(v, sphere4.faces), beams, normals=normals)
+    bvh._find_pockets = lambda _v: False
+    a, b = pockets.trace(), bvh.trace()
+    assert (pockets.walk, bvh.walk) == ("pockets", "bvh")
+    assert 0.05 < pockets.pocket_faces / sphere4.n_faces < 0.5
+    assert a.interface_events == b.interface_events
+    scale = N1 * PN_PER_MW * pockets.rays.power_mW.sum()
+    assert np.linalg.norm(a.net_force_pN - b.net_force_pN) < 1e-6 * scale
+    assert np.linalg.norm(a.net_torque_pN_um - b.net_torque_pN_um) < 1e-6 * scale * 3.86
+    assert np.abs(a.vertex_force_pN - b.vertex_force_pN).max() < 1e-5 * np.abs(b.vertex_force_pN).max()
+    assert a.untraced_power_fraction == pytest.approx(b.untraced_power_fraction, abs=1e-7)
 
 
 def test_face_neighbours_share_the_reversed_edge(sphere4):

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
+from scipy.spatial import ConvexHull, QhullError
 
 from .beams import RaySet, rays_of_beams
 from .geometry import edge_topology, face_normals_areas, mean_edge_length_um, vertex_normals_areas, volume_centroid_um
@@ -31,6 +32,11 @@ NORMALS = ("smooth", "flat")
 #: 2 × 2 500 rays at level 3 from 23 to 18 ms, the same or less at levels 4–5 and 2 × 20 000 to
 #: 2 × 100 000 rays, the same hits (bit-identical forces)
 RADIAL_CUBE = 16
+#: the walk is certified against pockets (kernels/optics.py, WALK_POCKETS) while at most this
+#: share of the faces lies off the convex hull; beyond it every hit is a BVH query. Measured at
+#: 2 × 20 000 rays, level 4, one core: 15 % off (the paper's cell stretched at D = 5.07 µm)
+#: 111 ms against the BVH's 183 ms; 58 % off (the biconcave rest shape) 208 ms against 191 ms
+POCKET_FACES_LIMIT = 0.5
 
 
 @dataclass(frozen=True)
@@ -85,6 +91,17 @@ class OpticalTracer:
         except ValueError:
             self._edges = self._opposite = None  # not closed: never convex
         self._neighbours = wp.array(face_neighbours(self.faces).ravel(), dtype=wp.int32, device=self.device)
+        n_v = np.int64(len(v))
+        sorted_faces = np.sort(self.faces.astype(np.int64), axis=1)
+        self._face_keys = (sorted_faces[:, 0] * n_v + sorted_faces[:, 1]) * n_v + sorted_faces[:, 2]
+        self._hull_face = wp.zeros(len(self.faces), dtype=wp.int32, device=self.device)
+        self._pocket_face = wp.zeros(1, dtype=wp.int32, device=self.device)
+        self._pocket_indices = self._pocket_mesh = None
+        #: how the last trace found its hits: "convex" (the walk), "pockets" (the walk, certified
+        #: against the pockets of a mesh convex but for them) or "bvh" (BVH queries)
+        self.walk = "bvh"
+        #: faces of the last traced shell off its convex hull (the pockets' walls)
+        self.pocket_faces = 0
         self._radial = wp.zeros(6 * RADIAL_CUBE**2, dtype=wp.int32, device=self.device)
         self.offset_um = 1e-4 * mean_edge_length_um(v, self.faces)
         self._rays: RaySet | None = None
@@ -149,6 +166,30 @@ class OpticalTracer:
         scale = np.linalg.norm(n, axis=1) * (np.abs(v).max() + 1e-300)
         return bool(np.all(np.einsum("ij,ij->i", n, d - a) <= tol_rel * scale))
 
+    def _find_pockets(self, shell: np.ndarray) -> bool:
+        """Mark the faces of the shell's convex hull (scipy's Qhull) and put the others, the walls of
+        its pockets, in their own BVH (kernels/optics.py, WALK_POCKETS); False where the mesh is
+        not closed, the hull is degenerate, no face lies off it (a mesh convex to Qhull's precision
+        but not to ``_is_convex``'s) or more than POCKET_FACES_LIMIT of the faces do."""
+        if self._edges is None:
+            return False
+        try:
+            simplices = ConvexHull(shell).simplices
+        except QhullError:
+            return False
+        n_v = np.int64(len(shell))
+        h = np.sort(simplices.astype(np.int64), axis=1)
+        on_hull = np.isin(self._face_keys, (h[:, 0] * n_v + h[:, 1]) * n_v + h[:, 2])
+        pockets = np.flatnonzero(~on_hull).astype(np.int32)
+        self.pocket_faces = len(pockets)
+        if not 0 < len(pockets) <= POCKET_FACES_LIMIT * len(self.faces):
+            return False
+        self._hull_face.assign(on_hull.astype(np.int32))
+        self._pocket_face = wp.array(pockets, dtype=wp.int32, device=self.device)
+        self._pocket_indices = wp.array(self.faces[pockets].ravel(), dtype=wp.int32, device=self.device)
+        self._pocket_mesh = wp.Mesh(points=self._shell, indices=self._pocket_indices)
+        return True
+
     def first_hits(self, origins_um, directions) -> tuple[np.ndarray, np.ndarray]:
         """Nearest face each ray hits on the current (flat) shape (−1: none) and the distance (µm)."""
         n = len(origins_um)
@@ -182,12 +223,16 @@ class OpticalTracer:
         volume_center = volume_centroid_um(v, self.faces)
         shell = v if self._shell is self._points else self._shell.numpy().astype(np.float64)
         self.convex = self._is_convex(shell)
+        self.pocket_faces = 0
+        pockets = not self.convex and self._find_pockets(shell)
+        self.walk = "convex" if self.convex else "pockets" if pockets else "bvh"
+        walk = {"bvh": kern.WALK_BVH, "convex": kern.WALK_CONVEX, "pockets": kern.WALK_POCKETS}[self.walk]
         n = len(self._rays)
         center = wp.vec3(*volume_center.astype(np.float32))
         r_um = np.linalg.norm(shell - volume_center, axis=1)
         r_mean_um, r_max_um = float(r_um.mean()), float(r_um.max() * (1.0 + 1e-5) + self.offset_um)
         smooth = self.normals == "smooth"
-        if n and self.convex:
+        if n and walk != kern.WALK_BVH:
             launch(kern.radial_faces, len(self._radial), [self._mesh.id, center, RADIAL_CUBE, self._max_t_um],
                    self.device, outputs=[self._radial])
         if n:
@@ -197,9 +242,10 @@ class OpticalTracer:
                 [
                     self._mesh.id, self._indices, self._ray_origin, self._ray_dir, self._ray_efield,
                     self._ray_power, self.n_medium, self.n_cell, self.max_events, self.min_power_fraction,
-                    self.offset_um, self._max_t_um, center, int(self.convex),
+                    self.offset_um, self._max_t_um, center, walk,
                     self._shell, self._neighbours, self._radial, RADIAL_CUBE, center, r_mean_um, r_max_um,
                     int(smooth), self._points, self._vertex_normal,
+                    self._pocket_mesh.id if pockets else wp.uint64(0), self._pocket_face, self._hull_face,
                 ],
                 self.device,
                 outputs=[
