@@ -340,7 +340,7 @@ def test_run_beams_follow_the_schedule_power_visibility_and_position(relaxation_
     stage = relaxation_stage
     codes = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Cell")).GetPointsAttr().GetTimeSamples()
     per_s = 24.0 * 10.0
-    off, ramp0, ramp1 = 0.3 * per_s, 0.1 * per_s, 0.2 * per_s
+    off, ramp0 = 0.3 * per_s, 0.1 * per_s
     after = [t for t in codes if t >= off - 1e-9]
     assert len(after) >= 2 and any(t < ramp0 for t in codes)
     for i, sign in ((0, -1.0), (1, 1.0)):
