@@ -254,9 +254,11 @@ def test_mesh_convergence_to_exact_sphere():
 
 
 @pytest.mark.parametrize("normals", ["smooth", "flat"])
-def test_tracer_matches_reference_on_concave_mesh(normals):
+def test_tracer_matches_reference_on_concave_mesh(normals, monkeypatch):
     # Nothing may assume a sphere: a dented (non-convex) closed surface, traced by the kernel and by
-    # the NumPy algorithm on trimesh's ray casts, gives the same per-ray forces.
+    # the NumPy algorithm on trimesh's ray casts, gives the same per-ray forces (the kernel's walk
+    # certified against the dent, which a trace of this few rays would not use for speed).
+    monkeypatch.setattr("warp_rbc.optics.POCKET_RAYS_PER_VERTEX", 0.0)
     s = icosphere(3.0, 4)
     v = s.vertices_um.copy()
     r = np.linalg.norm(v, axis=1)
@@ -335,13 +337,14 @@ def test_net_force_symmetry_of_the_dual_trap(sphere4):
 
 @pytest.mark.parametrize("normals", ["smooth", "flat"])
 @pytest.mark.parametrize("shape", ["ellipsoid", "dented"])
-def test_vertex_forces_match_numpy_reference(shape, normals):
+def test_vertex_forces_match_numpy_reference(shape, normals, monkeypatch):
     # The vertex forces themselves, not only their sum: on a convex ellipsoid (hits found by the
     # convex walk) and on a dented sphere (the walk certified against its pocket), each event's
     # force spread on the hit face's vertices by barycentric weights, the kernel against the NumPy
     # algorithm on trimesh's ray casts
     # (float64). Tolerance: float32 hit points (~1e-7 µm) move a hit's weights by ~1e-6 on faces a few
     # tenths of a µm wide, summed over the few rays that reach one vertex.
+    monkeypatch.setattr("warp_rbc.optics.POCKET_RAYS_PER_VERTEX", 0.0)  # the certified walk at this few rays
     unit = icosphere(1.0, 4)
     if shape == "ellipsoid":
         v = unit.vertices_um * np.array([4.4, 3.5, 3.6])
@@ -398,7 +401,7 @@ def test_walk_certified_against_pockets_gives_the_bvh_hits(sphere4, normals):
     dimples = (0.06 * np.exp(-((1.0 - np.abs(v[:, 0]) / r) / 0.05) ** 2)
                + 0.35 * np.exp(-((1.0 - v[:, 2] / r) / 0.2) ** 2))
     v = v * (1.0 - dimples)[:, None] + np.array([0.2, -0.1, 0.15])
-    beams = paper_beams(5.07, rays=3000)
+    beams = paper_beams(5.07, rays=3000)  # 2.3 rays a vertex: enough for the walk to pay
     pockets = tracer(Surface(v, sphere4.faces), beams, normals=normals)
     bvh = tracer(Surface(v, sphere4.faces), beams, normals=normals)
     bvh._find_pockets = lambda _v: False
@@ -411,6 +414,9 @@ def test_walk_certified_against_pockets_gives_the_bvh_hits(sphere4, normals):
     assert np.linalg.norm(a.net_torque_pN_um - b.net_torque_pN_um) < 1e-6 * scale * 3.86
     assert np.abs(a.vertex_force_pN - b.vertex_force_pN).max() < 1e-5 * np.abs(b.vertex_force_pN).max()
     assert a.untraced_power_fraction == pytest.approx(b.untraced_power_fraction, abs=1e-7)
+    few = tracer(Surface(v, sphere4.faces), paper_beams(5.07, rays=1000), normals=normals)
+    few.trace()
+    assert (few.walk, few.pocket_faces) == ("bvh", 0)  # 0.8 rays a vertex: the hull would cost more
 
 
 def test_face_neighbours_share_the_reversed_edge(sphere4):

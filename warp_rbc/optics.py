@@ -37,6 +37,14 @@ RADIAL_CUBE = 16
 #: 2 × 20 000 rays, level 4, one core: 15 % off (the paper's cell stretched at D = 5.07 µm)
 #: 111 ms against the BVH's 183 ms; 58 % off (the biconcave rest shape) 208 ms against 191 ms
 POCKET_FACES_LIMIT = 0.5
+#: ... and while the trace has at least this many rays per vertex: the hull (Qhull, each trace)
+#: costs 4–7 µs a vertex, the walk saves 2.5–4 µs a ray. Measured (pockets / BVH, one core, a
+#: stretched cell dimpled at its poles; rays a vertex in brackets): level 4 with 2 × 1 250 rays
+#: (1.0) 23 / 19 ms, 2 × 2 000 (1.6) 25 / 26 ms, 2 × 2 500 (2.0) 28 / 32 ms, 2 × 20 000 (15.6)
+#: 93 / 185 ms; level 5 with 2 × 10 000 (2.0) 172 / 192 ms, 2 × 20 000 (3.9) 160 / 225 ms;
+#: level 6 with 2 × 20 000 (1.0) 482 / 288 ms, 2 × 40 000 (2.0) 634 / 545 ms (its hull alone
+#: 305 ms; by these rates the walk pays there from about 3 rays a vertex)
+POCKET_RAYS_PER_VERTEX = 1.5
 
 
 @dataclass(frozen=True)
@@ -224,7 +232,8 @@ class OpticalTracer:
         shell = v if self._shell is self._points else self._shell.numpy().astype(np.float64)
         self.convex = self._is_convex(shell)
         self.pocket_faces = 0
-        pockets = not self.convex and self._find_pockets(shell)
+        pockets = (not self.convex and len(self._rays) >= POCKET_RAYS_PER_VERTEX * len(shell)
+                   and self._find_pockets(shell))
         self.walk = "convex" if self.convex else "pockets" if pockets else "bvh"
         walk = {"bvh": kern.WALK_BVH, "convex": kern.WALK_CONVEX, "pockets": kern.WALK_POCKETS}[self.walk]
         n = len(self._rays)
