@@ -341,9 +341,9 @@ def test_vertex_forces_match_numpy_reference(shape, normals, monkeypatch):
     # The vertex forces themselves, not only their sum: on a convex ellipsoid (hits found by the
     # convex walk) and on a dented sphere (the walk certified against its pocket), each event's
     # force spread on the hit face's vertices by barycentric weights, the kernel against the NumPy
-    # algorithm on trimesh's ray casts
-    # (float64). Tolerance: float32 hit points (~1e-7 µm) move a hit's weights by ~1e-6 on faces a few
-    # tenths of a µm wide, summed over the few rays that reach one vertex.
+    # algorithm on trimesh's ray casts (float64). Tolerance: float32 hit points (~1e-7 µm) move a
+    # hit's weights by ~1e-6 on faces a few tenths of a µm wide, summed over the few rays that
+    # reach one vertex.
     monkeypatch.setattr("warp_rbc.optics.POCKET_RAYS_PER_VERTEX", 0.0)  # the certified walk at this few rays
     unit = icosphere(1.0, 4)
     if shape == "ellipsoid":
