@@ -435,3 +435,14 @@ def test_face_neighbours_share_the_reversed_edge(sphere4):
         assert reversed_edge.all()
     open_mesh = face_neighbours(f[:-1])  # one face removed: its three neighbours lose an edge partner
     assert (open_mesh == -1).sum() == 3
+
+
+def test_a_shape_with_no_hull_takes_the_bvh_path(sphere4):
+    # A flat shell (no convex hull) and one that is not finite take the BVH path, as every shape
+    # may: the pockets' walk is only ever a faster search.
+    t = tracer(sphere4, paper_beams(rays=3000))
+    flat = sphere4.vertices_um * np.array([1.0, 1.0, 0.0])
+    assert not t._find_pockets(flat)
+    bad = sphere4.vertices_um.copy()
+    bad[7] = np.nan
+    assert not t._find_pockets(bad)

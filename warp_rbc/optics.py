@@ -177,13 +177,14 @@ class OpticalTracer:
     def _find_pockets(self, shell: np.ndarray) -> bool:
         """Mark the faces of the shell's convex hull (scipy's Qhull) and put the others, the walls of
         its pockets, in their own BVH (kernels/optics.py, WALK_POCKETS); False where the mesh is
-        not closed, the hull is degenerate, no face lies off it (a mesh convex to Qhull's precision
-        but not to ``_is_convex``'s) or more than POCKET_FACES_LIMIT of the faces do."""
+        not closed, the hull is degenerate or the points are not finite, no face lies off it (a
+        mesh convex to Qhull's precision but not to ``_is_convex``'s) or more than
+        POCKET_FACES_LIMIT of the faces do."""
         if self._edges is None:
             return False
         try:
             simplices = ConvexHull(shell).simplices
-        except QhullError:
+        except (QhullError, ValueError):  # flat, or not finite: the BVH path, which any shape takes
             return False
         n_v = np.int64(len(shell))
         h = np.sort(simplices.astype(np.int64), axis=1)
