@@ -7,7 +7,8 @@ the differences and the card's name.
 Each case is a small scene (level 2) chosen so that together they launch every kernel module
 (optics; the linear, hookean, Skalak and spring membranes; bending; the volume, pole, free and
 trap constraints; FIRE, damped and overdamped integrators with the viscous step; point and body
-loads); its major axis, z extent and step count on the device are compared with the CPU's. The
+loads); its major axis, z extent and step count on the device are compared with the CPU's, and
+one trace of a cell dimpled at its poles (the walk certified against pockets) by its forces. The
 tracer is float32 and sums with atomics on both, so equal results are not expected to the last
 digit: the check reports the relative difference. ``--quick`` runs the cases only (for a test of
 the script itself on ``--device cpu``). Installs nothing; run by benchmarks/gpu_check.sh.
@@ -65,6 +66,24 @@ def optics_figure(device: str) -> dict:
             "net_force_pN": np.asarray(res.net_force_pN, dtype=float).tolist()}
 
 
+def pocket_trace(device: str) -> dict:
+    """One trace of a stretched cell dimpled at its poles (level 4, 2 × 5 000 rays), whose hits the
+    walk certified against its pockets finds: the search it used and the net force."""
+    from warp_rbc.geometry import icosphere
+    from warp_rbc.optics import OpticalTracer
+    from warp_rbc.scene import OpticsSpec, TrapSpec, beams_of_trap
+
+    surface = icosphere(3.86, 4)
+    v = surface.vertices_um * np.array([1.15, 0.95, 0.95])
+    r = np.linalg.norm(v, axis=1)
+    v *= (1.0 - 0.06 * np.exp(-((1.0 - np.abs(v[:, 0]) / r) / 0.05) ** 2))[:, None]
+    beams = beams_of_trap(TrapSpec(separation_um=5.07, power_mW=89.0, rays_per_beam=5000))
+    tracer = OpticalTracer(v, surface.faces, beams, 1.335, 1.378, OpticsSpec(), device=device)
+    res = tracer.trace()
+    return {"walk": tracer.walk, "events": int(res.interface_events),
+            "net_force_pN": np.asarray(res.net_force_pN, dtype=float).tolist()}
+
+
 def main_job(device: str) -> dict:
     from warp_rbc.scene import load_scene
     from warp_rbc.simulation import Simulation
@@ -99,6 +118,13 @@ def main(argv=None) -> int:
         report["cases"][name] = {"device": on, "cpu": cpu, "max_rel_diff": diff}
         print(f"{name:<44} device {on['wall_s']:7.2f} s  cpu {cpu['wall_s']:7.2f} s  rel. diff {diff:.2e}",
               flush=True)
+    on = pocket_trace(args.device)
+    cpu = on if args.device == "cpu" else pocket_trace("cpu")
+    f_on, f_cpu = np.array(on["net_force_pN"]), np.array(cpu["net_force_pN"])
+    diff = float(np.linalg.norm(f_on - f_cpu) / np.linalg.norm(f_cpu))
+    report["pocket_trace"] = {"device": on, "cpu": cpu, "max_rel_diff": diff}
+    print(f"{'trace, walk certified against pockets':<44} {on['walk']} / {cpu['walk']}, events "
+          f"{on['events']} / {cpu['events']}, net force rel. diff {diff:.2e}", flush=True)
     if not args.quick:
         report["optics"] = {"device": optics_figure(args.device), "cpu": optics_figure("cpu")}
         main_job(args.device)

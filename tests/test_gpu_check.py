@@ -19,3 +19,4 @@ def test_the_gpu_check_runs_on_the_cpu(tmp_path, monkeypatch):
     assert set(report["cases"]) == set(module["CASES"])
     for case in report["cases"].values():
         assert case["device"]["steps"] > 0 and case["max_rel_diff"] == 0.0
+    assert report["pocket_trace"]["device"]["walk"] == "pockets" and report["pocket_trace"]["max_rel_diff"] == 0.0
