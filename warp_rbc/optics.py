@@ -99,9 +99,7 @@ class OpticalTracer:
         except ValueError:
             self._edges = self._opposite = None  # not closed: never convex
         self._neighbours = wp.array(face_neighbours(self.faces).ravel(), dtype=wp.int32, device=self.device)
-        n_v = np.int64(len(v))
-        sorted_faces = np.sort(self.faces.astype(np.int64), axis=1)
-        self._face_keys = (sorted_faces[:, 0] * n_v + sorted_faces[:, 1]) * n_v + sorted_faces[:, 2]
+        self._face_keys = triangle_keys(self.faces, len(v))
         self._hull_face = wp.zeros(len(self.faces), dtype=wp.int32, device=self.device)
         self._pocket_face = wp.zeros(1, dtype=wp.int32, device=self.device)
         self._pocket_indices = self._pocket_mesh = None
@@ -186,9 +184,7 @@ class OpticalTracer:
             simplices = ConvexHull(shell).simplices
         except (QhullError, ValueError):  # flat, or not finite: the BVH path, which any shape takes
             return False
-        n_v = np.int64(len(shell))
-        h = np.sort(simplices.astype(np.int64), axis=1)
-        on_hull = np.isin(self._face_keys, (h[:, 0] * n_v + h[:, 1]) * n_v + h[:, 2])
+        on_hull = np.isin(self._face_keys, triangle_keys(simplices, len(shell)))
         pockets = np.flatnonzero(~on_hull).astype(np.int32)
         self.pocket_faces = len(pockets)
         if not 0 < len(pockets) <= POCKET_FACES_LIMIT * len(self.faces):
@@ -232,12 +228,11 @@ class OpticalTracer:
         volume_center = volume_centroid_um(v, self.faces)
         shell = v if self._shell is self._points else self._shell.numpy().astype(np.float64)
         self.convex = self._is_convex(shell)
+        n = len(self._rays)
         self.pocket_faces = 0
-        pockets = (not self.convex and len(self._rays) >= POCKET_RAYS_PER_VERTEX * len(shell)
-                   and self._find_pockets(shell))
+        pockets = not self.convex and n >= POCKET_RAYS_PER_VERTEX * len(shell) and self._find_pockets(shell)
         self.walk = "convex" if self.convex else "pockets" if pockets else "bvh"
         walk = {"bvh": kern.WALK_BVH, "convex": kern.WALK_CONVEX, "pockets": kern.WALK_POCKETS}[self.walk]
-        n = len(self._rays)
         center = wp.vec3(*volume_center.astype(np.float32))
         r_um = np.linalg.norm(shell - volume_center, axis=1)
         r_mean_um, r_max_um = float(r_um.mean()), float(r_um.max() * (1.0 + 1e-5) + self.offset_um)
@@ -293,6 +288,14 @@ def dark_forces(vertices_um: np.ndarray, faces: np.ndarray) -> OpticalForces:
     nv, nf, z3 = len(vertices_um), len(faces), np.zeros(3)
     return OpticalForces(np.zeros((nv, 3)), np.zeros((nf, 3)), np.zeros(nf), np.zeros(nv), z3, z3, z3, z3, 0.0, 0, 0,
                          0.0, np.zeros((0, 3)))
+
+
+def triangle_keys(triangles: np.ndarray, n_vertices: int) -> np.ndarray:
+    """One int64 per triangle of vertex indices below ``n_vertices``, the same for any order of
+    its three vertices (the key of its sorted triple)."""
+    t = np.sort(np.asarray(triangles, dtype=np.int64), axis=1)
+    n = np.int64(n_vertices)
+    return (t[:, 0] * n + t[:, 1]) * n + t[:, 2]
 
 
 def face_neighbours(faces: np.ndarray) -> np.ndarray:
