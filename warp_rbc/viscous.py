@@ -82,8 +82,13 @@ MIRRORED_TERMS = (MembraneTerm, SpringTerm, LocalAreaTerm, BendingTerm)
 #: regularization of the viscous operator, relative to its mean diagonal (rigid modes of a free
 #: cell without drag)
 REGULARIZATION = 1e-10
-#: relative residual of the conjugate-gradient solve of the current shape's system
-CG_TOLERANCE = 1e-6
+#: relative residual of the conjugate-gradient solve of the current shape's system: a solve far
+#: finer than the step it serves buys nothing. The θ = ½ step's own error on a mode of rate 1/τ is
+#: (dt/τ)³/12 of its amplitude a step (5 × 10⁻⁶ at τ/25, 7 × 10⁻⁴ at τ/5); on
+#: ``scenes/relaxation.toml`` a residual of 10⁻⁴ moves the recorded major axis by at most
+#: 8 × 10⁻⁷ µm and τ by < 10⁻⁴ ms from a 10⁻⁸ solve's (the step's own error against τ/25 throughout:
+#: 7 × 10⁻⁴ µm), in 73 iterations and 3 factorisations against 151 and 5 at 10⁻⁶
+CG_TOLERANCE = 1e-4
 #: a solve that needs more iterations than this factorises the current shape's operator
 REFACTOR_ITERATIONS = 4
 #: conjugate-gradient iterations before a solve gives up and factorises the current operator
