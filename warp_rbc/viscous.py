@@ -416,6 +416,8 @@ class ViscousSolver(Solver):
         self.factorizations = 0
         self.cg_iterations = 0
         self.solves = 0
+        #: solves the deflation space's Galerkin solution met the tolerance of, with no band solve
+        self.galerkin_solves = 0
         #: relative residual the conjugate-gradient solve stops at
         self.cg_tolerance = CG_TOLERANCE
         #: steps per τ while the loads hold still (STEPS_PER_RETARDATION_RECOVERY; 0: no longer step)
@@ -534,17 +536,23 @@ class ViscousSolver(Solver):
         """The step's system on the shape ``x`` for the columns of ``b`` (reduced coordinates):
         the factorised operator's solution when K_v does not change with the shape, otherwise
         conjugate gradients to ``cg_tolerance``, preconditioned by the factorised operator
-        deflated on the rigid motions and the last ``recycled_steps`` solutions (started from
-        that preconditioner's solution); more than REFACTOR_ITERATIONS iterations mark the
-        operator for factorisation on the next step."""
+        deflated on the rigid motions and the last ``recycled_steps`` solutions. The deflation
+        space's Galerkin solution is taken where it meets the tolerance (no band solve: a
+        quarter of the relaxation scene's steps), else the solve starts from that
+        preconditioner's solution; more than REFACTOR_ITERATIONS iterations mark the operator
+        for factorisation on the next step."""
         self.solves += 1
         if self._factor_is_solve:
             return self._solve(b)
         op = self.operator(x, dt)
-        prec = self._deflated(op, x)
-        y = prec(b)
-        r = b - op(y)
+        prec, galerkin = self._deflated(op, x)
         bn = np.maximum(np.linalg.norm(b, axis=0), 1e-300)
+        y, r = galerkin(b)  # the deflation space's own solution, its residual without a product with A
+        if np.any(np.linalg.norm(r, axis=0) > self.cg_tolerance * bn):
+            y = prec(b)
+            r = b - op(y)
+        else:
+            self.galerkin_solves += 1
         p = rz = None
         it = 0
         # the preconditioner is applied only to a residual that has not converged
@@ -578,7 +586,8 @@ class ViscousSolver(Solver):
         of, whose tangent turns with the shape): z = Q r + (I − QA) P⁻¹ (I − AQ) r,
         Q = R (RᵀAR)⁻¹ Rᵀ (the balancing preconditioner, symmetric; exact on R, so a solution
         in R costs no iteration). A is symmetric, so Q A y = R (RᵀAR)⁻¹ (AR)ᵀ y needs no product
-        with A beyond AR."""
+        with A beyond AR. Returns the preconditioner and the Galerkin solution on R,
+        b ↦ (Q b, b − AR (RᵀAR)⁻¹ Rᵀ b) (the solution and its residual: no solve, no product)."""
         xc = x - x.mean(axis=0)
         n = len(x)
         modes = []
@@ -601,7 +610,11 @@ class ViscousSolver(Solver):
             y = self._solve(r - AR @ (Einv @ (R.T @ r)))
             return R @ (Einv @ (R.T @ r - AR.T @ y)) + y
 
-        return apply
+        def galerkin(b):
+            c = Einv @ (R.T @ b)
+            return R @ c, b - AR @ c
+
+        return apply, galerkin
 
     def _power_limit(self, model: Model, iterations: int = 60) -> float:
         """2/λ_max of A⁻¹K (massless A, K the tangent stiffness of all terms on the rest shape),
@@ -706,6 +719,6 @@ class ViscousSolver(Solver):
                 "mass_scale": self.mass_scale, "drag_medium_pN_s_per_um": self.drag_medium_pN_s_per_um,
                 "drag_cytosol_pN_s_per_um": self.drag_cytosol_pN_s_per_um,
                 "stiffness_nonzeros": int(self.K0.nnz), "factorizations": self.factorizations,
-                "cg_iterations": self.cg_iterations, "solves": self.solves,
+                "cg_iterations": self.cg_iterations, "solves": self.solves, "galerkin_solves": self.galerkin_solves,
                 "recycled_steps": self.recycled_steps, "recovery_stride": self.stride,
                 "recovery_dt_s": self.dt0_s * self.stride}
