@@ -79,6 +79,28 @@ def test_a_rigid_motion_of_a_deformed_cell_has_no_viscous_force_and_no_dissipati
         assert np.abs(0.1 * (k0 @ v.ravel())).max() > 1e-3 * scale_f * np.abs(v).max()
 
 
+@pytest.mark.parametrize("law", ["linear", *LAWS])
+def test_with_every_stiffness_mirrored_the_stability_limit_is_two_tau_which_the_power_iteration_meets(law):
+    # K = K₀ on the rest shape, so u·Ku / u·(τK₀ + Γ)u ≤ 1/τ: the limit 2/λ_max is at least 2τ,
+    # taken without measuring; the power iteration on the same operator (with the medium's drag,
+    # which only lowers λ) finds it within 1 % from above
+    m = Model.build(icosphere(RADIUS_UM, 2), MembraneSpec(Eh_uN_per_m=18.0, poisson_ratio=0.5,
+                    bending_modulus_pN_um=0.2, viscosity_pN_s_per_um=0.6,
+                    **({"model": "linear"} if law == "linear" else LAWS[law])),
+                    medium_viscosity_mPa_s=1.0, cell_viscosity_mPa_s=0.0)
+    solver = ViscousSolver(m, build_terms(m), [], "overdamped", "auto")
+    assert solver.limit_s == 2.0 * solver.tau_s
+    measured = solver._power_limit(m)
+    assert 2.0 * solver.tau_s * (1 - 1e-6) <= measured < 2.02 * solver.tau_s
+
+
+def test_a_stiffness_that_is_not_mirrored_has_its_limit_measured():
+    # the volume penalty stiffens the rest shape beyond τK₀: the power iteration, below 2τ
+    sim = Simulation(load_scene("scenes/relaxation.toml", {**QUICK, "cell.mesh_level": 2, "volume.mode": "penalty",
+                                                           "volume.bulk_modulus_Pa": 1e3}))
+    assert sim.solver.limit_s < 2.0 * sim.solver.tau_s
+
+
 def test_the_linear_law_keeps_the_rest_tangent():
     # geometrically linear: the strain of the linear law is linear in x, its tangent is K₀ on any
     # shape (and it is not frame-indifferent, as its elasticity is not)

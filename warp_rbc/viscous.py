@@ -432,7 +432,7 @@ class ViscousSolver(Solver):
         self._recycled: list[np.ndarray] = []
         self._order, self._banded = None, True  # the band order of the operator's pattern (first factor)
         self._factor(None, model.rest_vertices_um, self.K0)
-        limit = self._power_limit(model)
+        limit = self._stability_limit(model)
         steps = STEPS_PER_RETARDATION_FLOATING if model.constraints.mode == "trap" else STEPS_PER_RETARDATION
         dt = choose_dt(dt_s, limit, f"implicit-viscosity {integrator} step", source,
                        cap_s=self.tau_s / steps if self.tau_s > 0 else None, check_limit=check_limit)
@@ -615,6 +615,15 @@ class ViscousSolver(Solver):
             return R @ c, b - AR @ c
 
         return apply, galerkin
+
+    def _stability_limit(self, model: Model) -> float:
+        """2/λ_max of A⁻¹K on the rest shape (s): 2τ where every term with a stiffness is mirrored
+        (then K = K₀ on the stress-free rest shape, tests/test_finite_strain_viscosity.py, and
+        u·K₀u / u·(τK₀ + Γ)u ≤ 1/τ for every u: a bound, no measurement), else
+        :meth:`_power_limit`."""
+        if self.tau_s > 0 and all(isinstance(t, MIRRORED_TERMS) for t in self._terms):
+            return 2.0 * self.tau_s
+        return self._power_limit(model)
 
     def _power_limit(self, model: Model, iterations: int = 60) -> float:
         """2/λ_max of A⁻¹K (massless A, K the tangent stiffness of all terms on the rest shape),
