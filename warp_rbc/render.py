@@ -2,8 +2,8 @@
 ``mplot3d``): the cell's faces shaded by a fixed light and coloured by the outward normal
 traction over the run's colour range (the range ``cell.usdc`` stores), the beams' axes in red,
 three views (oblique, along −y, along −z) and the extents in the title. Cheap: one
-Poly3DCollection per view (see benchmarks/ numbers in the README: about half a second at mesh
-level 4)."""
+Poly3DCollection per view, of the faces turned towards its eye (a closed surface hides the others;
+about a third of a second at mesh level 4)."""
 
 from __future__ import annotations
 
@@ -32,6 +32,14 @@ def _shade(tri: np.ndarray, rgb: np.ndarray) -> np.ndarray:
     return np.clip(rgb * lam[:, None], 0.0, 1.0)
 
 
+def _facing(tri: np.ndarray, elev: float, azim: float) -> np.ndarray:
+    """The faces (outward winding) whose normal has a component towards the eye of the view
+    (``elev``, ``azim``, degrees: matplotlib's eye direction)."""
+    e, a = np.radians(elev), np.radians(azim)
+    eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) @ eye > 0
+
+
 def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_range_Pa=None, title: str = "",
                 beams=()) -> Path:
     """Write ``path`` (PNG): the mesh in three views, faces coloured by the mean traction of their
@@ -56,7 +64,8 @@ def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_rang
     fig.subplots_adjust(left=0.0, right=0.86, bottom=0.04, top=0.8, wspace=0.05)
     for k, (name, elev, azim) in enumerate(VIEWS):
         ax = fig.add_subplot(1, 3, k + 1, projection="3d")
-        ax.add_collection3d(Poly3DCollection(tri, facecolors=colors, edgecolor="none"))
+        front = _facing(tri, elev, azim)  # a closed surface hides the faces turned away from the eye
+        ax.add_collection3d(Poly3DCollection(tri[front], facecolors=colors[front], edgecolor="none"))
         for b in beams:
             if getattr(b, "power_mW", 1.0) <= 0:
                 continue
@@ -70,6 +79,8 @@ def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_rang
         ax.view_init(elev=elev, azim=azim)
         ax.set_title(name, fontsize=9)
         ax.tick_params(labelsize=7)
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            axis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
     if norm is not None:
         sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
         fig.colorbar(sm, cax=fig.add_axes((0.89, 0.15, 0.015, 0.6)), label="outward traction (Pa)")
@@ -118,7 +129,8 @@ def render_animation(path, frames, faces, traction_range_Pa=None, time_codes_per
                 tri = np.asarray(p, dtype=float)[f]
                 rgb = (cmap(norm(np.asarray(t, dtype=float)[f].mean(axis=1)))[:, :3] if t is not None
                        else np.tile([0.78, 0.25, 0.25], (len(f), 1)))
-                ax.add_collection3d(Poly3DCollection(tri, facecolors=_shade(tri, rgb), edgecolor="none"))
+                front = _facing(tri, 20, -60)
+                ax.add_collection3d(Poly3DCollection(tri[front], facecolors=_shade(tri, rgb)[front], edgecolor="none"))
                 ax.set(xlim=(center[0] - half, center[0] + half), ylim=(center[1] - half, center[1] + half),
                        zlim=(center[2] - half, center[2] + half))
                 ax.set_box_aspect((1, 1, 1))
