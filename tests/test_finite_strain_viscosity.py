@@ -94,6 +94,33 @@ def test_with_every_stiffness_mirrored_the_stability_limit_is_two_tau_which_the_
     assert 2.0 * solver.tau_s * (1 - 1e-6) <= measured < 2.02 * solver.tau_s
 
 
+def test_each_column_of_the_solve_meets_the_tolerance_and_one_in_the_recycled_span_needs_no_band_solve():
+    # the lagged factor is of the rest shape, the system of a strongly deformed one: conjugate
+    # gradients, each column to its own relative residual; a right-hand side whose solution the
+    # last step recycled is solved by the deflation space's Galerkin solution alone
+    m = Model.build(icosphere(RADIUS_UM, 2), MembraneSpec(Eh_uN_per_m=18.0, poisson_ratio=0.5,
+                    bending_modulus_pN_um=0.2, viscosity_pN_s_per_um=0.6), medium_viscosity_mPa_s=1.0,
+                    cell_viscosity_mPa_s=0.0)
+    solver = ViscousSolver(m, build_terms(m), [], "overdamped", "auto")
+    x, dt = _deformed(m), solver.dt0_s
+    op = solver.operator(x, dt)
+    rng = np.random.default_rng(3)
+    n = solver.T.shape[1]
+    b = rng.standard_normal((n, 2)) * np.array([1.0, 1e3])  # columns of very different size
+    y = solver.solve(x, b, dt)
+    rel = np.linalg.norm(op(y) - b, axis=0) / np.linalg.norm(b, axis=0)
+    assert np.all(rel <= solver.cg_tolerance) and solver.cg_iterations > 0
+    calls = []
+    band = solver._lu.solve
+    solver._lu.solve = lambda v: calls.append(np.shape(v)) or band(v)
+    b2 = np.column_stack([b[:, 0], rng.standard_normal(n)])
+    y2 = solver.solve(x, b2, dt)
+    rel = np.linalg.norm(op(y2) - b2, axis=0) / np.linalg.norm(b2, axis=0)
+    assert np.all(rel <= solver.cg_tolerance)
+    assert solver.galerkin_columns == 1 and calls and all(c == (n,) for c in calls)  # the new column alone
+    assert np.linalg.norm(y2[:, 0] - y[:, 0]) < 1e-3 * np.linalg.norm(y[:, 0])
+
+
 def test_a_stiffness_that_is_not_mirrored_has_its_limit_measured():
     # the volume penalty stiffens the rest shape beyond τK₀: the power iteration, below 2τ
     sim = Simulation(load_scene("scenes/relaxation.toml", {**QUICK, "cell.mesh_level": 2, "volume.mode": "penalty",

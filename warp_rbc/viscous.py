@@ -86,8 +86,8 @@ REGULARIZATION = 1e-10
 #: finer than the step it serves buys nothing. The θ = ½ step's own error on a mode of rate 1/τ is
 #: (dt/τ)³/12 of its amplitude a step (5 × 10⁻⁶ at τ/25, 7 × 10⁻⁴ at τ/5); on
 #: ``scenes/relaxation.toml`` a residual of 10⁻⁴ moves the recorded major axis by at most
-#: 8 × 10⁻⁷ µm and τ by < 10⁻⁴ ms from a 10⁻⁸ solve's (the step's own error against τ/25 throughout:
-#: 7 × 10⁻⁴ µm), in 73 iterations and 3 factorisations against 151 and 5 at 10⁻⁶
+#: 2 × 10⁻⁶ µm and τ by < 10⁻⁴ ms from a 10⁻⁸ solve's (the step's own error against τ/25 throughout:
+#: 7 × 10⁻⁴ µm), in 68 iterations and 3 factorisations against 151 and 5 at 10⁻⁶
 CG_TOLERANCE = 1e-4
 #: a solve that needs more iterations than this factorises the current shape's operator
 REFACTOR_ITERATIONS = 4
@@ -356,6 +356,12 @@ def free_coordinates(model: Model) -> sp.csr_matrix:
                          shape=(3 * n, 3 * len(free) + 6)).tocsr()
 
 
+def _by_columns(f, a: np.ndarray) -> np.ndarray:
+    """``f`` of the columns of ``a`` (n, k): a single column as a vector (BLAS's matrix-vector
+    path, 1.5–2× faster than an (n, 1) matrix in the band solve)."""
+    return f(a[:, 0])[:, None] if a.shape[1] == 1 else f(a)
+
+
 class _SuperLU:
     """SuperLU of the sparse matrix ``a`` (minimum-degree ordering of AᵀA + A, symmetric mode) in
     ``dtype``; :meth:`solve` takes and gives float64."""
@@ -416,8 +422,9 @@ class ViscousSolver(Solver):
         self.factorizations = 0
         self.cg_iterations = 0
         self.solves = 0
-        #: solves the deflation space's Galerkin solution met the tolerance of, with no band solve
-        self.galerkin_solves = 0
+        #: columns of the solves whose deflation-space Galerkin solution met the tolerance, with no
+        #: band solve
+        self.galerkin_columns = 0
         #: relative residual the conjugate-gradient solve stops at
         self.cg_tolerance = CG_TOLERANCE
         #: steps per τ while the loads hold still (STEPS_PER_RETARDATION_RECOVERY; 0: no longer step)
@@ -536,41 +543,39 @@ class ViscousSolver(Solver):
         """The step's system on the shape ``x`` for the columns of ``b`` (reduced coordinates):
         the factorised operator's solution when K_v does not change with the shape, otherwise
         conjugate gradients to ``cg_tolerance``, preconditioned by the factorised operator
-        deflated on the rigid motions and the last ``recycled_steps`` solutions. The deflation
-        space's Galerkin solution is taken where it meets the tolerance (no band solve: a
-        quarter of the relaxation scene's steps), else the solve starts from that
-        preconditioner's solution; more than REFACTOR_ITERATIONS iterations mark the operator
-        for factorisation on the next step."""
+        deflated on the rigid motions and the last ``recycled_steps`` solutions, each column a
+        CG of its own: the deflation space's Galerkin solution is taken for a column where it
+        meets the tolerance (no band solve), else that column starts from the preconditioner's
+        solution and iterates until it converges; more than REFACTOR_ITERATIONS iterations mark
+        the operator for factorisation on the next step."""
         self.solves += 1
         if self._factor_is_solve:
             return self._solve(b)
         op = self.operator(x, dt)
         prec, galerkin = self._deflated(op, x)
-        bn = np.maximum(np.linalg.norm(b, axis=0), 1e-300)
+        tol = self.cg_tolerance * np.maximum(np.linalg.norm(b, axis=0), 1e-300)
         y, r = galerkin(b)  # the deflation space's own solution, its residual without a product with A
-        if np.any(np.linalg.norm(r, axis=0) > self.cg_tolerance * bn):
-            y = prec(b)
-            r = b - op(y)
-        else:
-            self.galerkin_solves += 1
-        p = rz = None
+        a = np.linalg.norm(r, axis=0) > tol  # the columns still to solve, each a CG of its own
+        self.galerkin_columns += int(np.count_nonzero(~a))
+        if a.any():
+            y[:, a] = _by_columns(prec, b[:, a])
+            r[:, a] = b[:, a] - _by_columns(op, y[:, a])
+            a = np.linalg.norm(r, axis=0) > tol
+        p, rz = np.zeros_like(b), np.zeros(b.shape[1])
         it = 0
-        # the preconditioner is applied only to a residual that has not converged
-        while np.any(np.linalg.norm(r, axis=0) > self.cg_tolerance * bn) and it < CG_MAX_ITERATIONS:
-            z = prec(r)
-            rz_new = np.sum(r * z, axis=0)
-            if p is None:
-                p = z
-            else:
-                beta = np.where(rz > 0, rz_new / np.where(rz > 0, rz, 1.0), 0.0)
-                p = z + beta * p
-            rz = rz_new
-            q = op(p)
-            pq = np.sum(p * q, axis=0)
-            alpha = np.where(pq > 0, rz / np.where(pq > 0, pq, 1.0), 0.0)
-            y = y + alpha * p
-            r = r - alpha * q
+        while a.any() and it < CG_MAX_ITERATIONS:
+            z = _by_columns(prec, r[:, a])
+            rz_new = np.sum(r[:, a] * z, axis=0)
+            beta = np.where(rz[a] > 0, rz_new / np.where(rz[a] > 0, rz[a], 1.0), 0.0)  # 0: the first
+            p[:, a] = z + beta * p[:, a]
+            rz[a] = rz_new
+            q = _by_columns(op, p[:, a])
+            pq = np.sum(p[:, a] * q, axis=0)
+            alpha = np.where(pq > 0, rz_new / np.where(pq > 0, pq, 1.0), 0.0)
+            y[:, a] += alpha * p[:, a]
+            r[:, a] -= alpha * q
             it += 1
+            a = a & (np.linalg.norm(r, axis=0) > tol)
         self.cg_iterations += it
         if it > REFACTOR_ITERATIONS:
             self._refactor = True
@@ -728,6 +733,6 @@ class ViscousSolver(Solver):
                 "mass_scale": self.mass_scale, "drag_medium_pN_s_per_um": self.drag_medium_pN_s_per_um,
                 "drag_cytosol_pN_s_per_um": self.drag_cytosol_pN_s_per_um,
                 "stiffness_nonzeros": int(self.K0.nnz), "factorizations": self.factorizations,
-                "cg_iterations": self.cg_iterations, "solves": self.solves, "galerkin_solves": self.galerkin_solves,
+                "cg_iterations": self.cg_iterations, "solves": self.solves, "galerkin_columns": self.galerkin_columns,
                 "recycled_steps": self.recycled_steps, "recovery_stride": self.stride,
                 "recovery_dt_s": self.dt0_s * self.stride}
