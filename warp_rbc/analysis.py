@@ -241,7 +241,7 @@ def recovery_figure(history: dict, t0_s: float, result: dict, path, title: str =
     the fitted τ; creep and recovery over the whole run (the major axis's excursion and the mode
     amplitude, 1 at the release) with the Kelvin–Voigt curve of the fitted τ (load on from the
     first row to the release) and the schedule's events."""
-    from .figures import plt
+    from .figures import matplotlib, plt
 
     t = np.asarray(history["time_s"], dtype=float)
     fig, axes = plt.subplots(3, 1, figsize=(6.4, 8.4))
@@ -296,6 +296,7 @@ def recovery_figure(history: dict, t0_s: float, result: dict, path, title: str =
         ax.axvline(ev, color="0.7", lw=0.8, ls="--")
     ax.set_xlabel("time (s)")
     ax.legend(fontsize=7)
+    axes[0].yaxis.set_minor_locator(matplotlib.ticker.NullLocator())  # decades only: each tick costs a drawing
     fig.subplots_adjust(**RECOVERY_FIGURE_LAYOUT)  # fixed: a tight layout lays every tick label out once more
     out = atomic_write(Path(path), lambda p: fig.savefig(p, format="png", dpi=100))
     plt.close(fig)
