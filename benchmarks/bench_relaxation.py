@@ -14,9 +14,11 @@ the former storage) and as shipped, twice each, alternating, after a warm-up wit
 
     python benchmarks/bench_relaxation.py [--scene scenes/relaxation.toml] [--set key=value ...]
                                           [--profile] [--viscosities 0.35,0.7,1.4] [--compare]
-                                          [--host] [--recycled-steps N] [--recovery-steps N]
+                                          [--host] [--warm] [--recycled-steps N] [--recovery-steps N]
 
-Kernels are compiled (or loaded from the cache) by a short warm-up run first, not counted.
+Kernels are compiled (or loaded from the cache) by a short warm-up run first, not counted; the
+outputs' libraries (matplotlib, USD) are first used in the timed run, as in a fresh
+``warp-rbc run``, unless ``--warm`` writes outputs in the warm-up too.
 """
 
 from __future__ import annotations
@@ -103,11 +105,20 @@ def main(argv=None):
     ap.add_argument("--compare", action="store_true", help="the former solve and step, then each lever, side by side")
     ap.add_argument("--host", action="store_true",
                     help="the band factor's blocks held whole (the former storage) against as shipped")
+    ap.add_argument("--warm", action="store_true",
+                    help="the warm-up writes its outputs too: matplotlib and USD imported before the run "
+                         "is timed, as in a process that runs many scenes (a sweep, a fit)")
     args = ap.parse_args(argv)
     overrides = dict(item.split("=", 1) for item in args.set)
     warm = load_scene(args.scene, {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100,
                                    "output.usd": False, "output.plots": False, "solver.max_steps": 30})
     Simulation(warm).run(quiet=True)
+    if args.warm:
+        t0 = time.perf_counter()
+        with tempfile.TemporaryDirectory() as out:
+            Simulation(load_scene(args.scene, {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100,
+                                               "solver.max_steps": 30})).run(out_dir=out, quiet=True)
+        print(f"warm-up with outputs (their libraries' first use included): {time.perf_counter() - t0:.2f} s")
     if args.viscosities:
         print("eta_m (pN s/um) | eta_m/mu (ms) | tau mode_amplitude (ms) | tau shape parameter (ms) | local decay (ms)")
         for eta in (float(v) for v in args.viscosities.split(",")):
@@ -148,7 +159,7 @@ def report(label, scene_path, scene, sim, s, setup, total, prof):
           f"{solver.get('recycled_steps')} recycled steps")
     print(f"set-up {setup:.2f} s, run {s['wall_time_s']:.2f} s, total {total:.2f} s (CPU {s['cpu_time_s']:.2f} s)")
     print(f"simulated {s['sim_time_s']:.3f} s in {s['steps']} steps, {s['retraces']} retraces: "
-          f"{s['sim_time_s'] / total:.3f} simulated s per wall s; optics {s['optics_wall_time_s']:.2f} s; "
+          f"{s['sim_time_s'] / total:.3f} simulated s per wall s (the run alone {s['sim_time_s'] / s['wall_time_s']:.3f}); optics {s['optics_wall_time_s']:.2f} s; "
           f"{solver.get('factorizations')} factorisations, {solver.get('cg_iterations')} CG iterations, "
           f"{s['history_rows']} history rows, recovery stride {solver.get('recovery_stride')}")
     if "tau_s" in fit:

@@ -594,16 +594,12 @@ class ViscousSolver(Solver):
         with A beyond AR. Returns the preconditioner and the Galerkin solution on R,
         b ↦ (Q b, b − AR (RᵀAR)⁻¹ Rᵀ b) (the solution and its residual: no solve, no product)."""
         xc = x - x.mean(axis=0)
-        n = len(x)
-        modes = []
-        for d in range(3):
-            t = np.zeros((n, 3))
-            t[:, d] = 1.0
-            modes.append(t.ravel())
-            w = np.zeros(3)
-            w[d] = 1.0
-            modes.append(np.cross(w, xc).ravel())
-        R = np.column_stack([self.T.T @ np.stack(modes, axis=1), *self._recycled])
+        modes = np.zeros((len(x), 3, 6))  # (vertex, coordinate, mode): translations, then e_d × xc
+        modes[:, [0, 1, 2], [0, 1, 2]] = 1.0
+        modes[:, 1, 3], modes[:, 2, 3] = -xc[:, 2], xc[:, 1]
+        modes[:, 0, 4], modes[:, 2, 4] = xc[:, 2], -xc[:, 0]
+        modes[:, 0, 5], modes[:, 1, 5] = -xc[:, 1], xc[:, 0]
+        R = np.column_stack([self.T.T @ modes.reshape(-1, 6), *self._recycled])
         R, tri = np.linalg.qr(R / np.maximum(np.linalg.norm(R, axis=0), 1e-300))
         d = np.abs(np.diag(tri))
         R = R[:, d > 1e-10 * d.max()]   # a recycled solution already in the span adds nothing
