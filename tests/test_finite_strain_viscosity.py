@@ -117,7 +117,7 @@ def test_each_column_of_the_solve_meets_the_tolerance_and_one_in_the_recycled_sp
     y2 = solver.solve(x, b2, dt)
     rel = np.linalg.norm(op(y2) - b2, axis=0) / np.linalg.norm(b2, axis=0)
     assert np.all(rel <= solver.cg_tolerance)
-    assert solver.galerkin_columns == 1 and calls and all(c == (n,) for c in calls)  # the new column alone
+    assert solver.galerkin_columns == 1 and calls and all(c in ((n,), (n, 1)) for c in calls)  # the new column alone
     assert np.linalg.norm(y2[:, 0] - y[:, 0]) < 1e-3 * np.linalg.norm(y[:, 0])
 
 

@@ -71,8 +71,9 @@ def test_the_panels_hold_every_non_zero_and_the_triangles_half():
 
 
 def test_several_columns_and_blocks_wider_than_the_band():
-    """Three right-hand sides, on the operator and on a pentadiagonal matrix (band 2, blocks of
-    MIN_BLOCK: the coupling blocks mostly zero rows), against the dense solve."""
+    """Three right-hand sides (solved one by one, fewer than NARROW_COLUMNS) and five (together),
+    on the operator and on a pentadiagonal matrix (band 2, blocks of MIN_BLOCK: the coupling
+    blocks mostly zero rows), against the dense solve."""
     n = 300
     five = sp.diags([np.full(n - 2, -0.5), np.full(n - 1, -1.0), np.full(n, 4.0), np.full(n - 1, -1.0),
                      np.full(n - 2, -0.5)], [-2, -1, 0, 1, 2]).tocsr()
@@ -80,6 +81,7 @@ def test_several_columns_and_blocks_wider_than_the_band():
         f = BandCholesky(operator)
         if blocks is not None:
             assert f.bandwidth == 2 and len(f.starts) - 1 == blocks
-        b = np.random.default_rng(3).standard_normal((operator.shape[0], 3))
-        ref = np.linalg.solve(operator.toarray(), b)
-        assert np.abs(f.solve(b) - ref).max() < 1e-10 * np.abs(ref).max()
+        for k in (3, 5):
+            b = np.random.default_rng(3).standard_normal((operator.shape[0], k))
+            ref = np.linalg.solve(operator.toarray(), b)
+            assert np.abs(f.solve(b) - ref).max() < 1e-10 * np.abs(ref).max()

@@ -33,6 +33,10 @@ MIN_BLOCK = 64
 #: column panels each block is held in (its all-zero rows left out of each): 4 reads 5/8 of a
 #: triangular block, in 4 products
 PANELS = 4
+#: right-hand sides fewer than this are solved one by one: BLAS's products with 2 or 3 columns
+#: are slower than as many matrix-vector products (level 4, float32: one column 1.7–1.9 ms, two
+#: 5.0 ms together against 3.6–3.9 ms apart, three 6.4 against 5.6 ms, four together 5.6 ms)
+NARROW_COLUMNS = 4
 
 
 def bandwidth(a: sp.spmatrix, order: np.ndarray) -> int:
@@ -85,7 +89,10 @@ class BandCholesky:
         self.stored = int(sum(p.size for blk in self._inv + self._below for *_, p in blk))
 
     def solve(self, b: np.ndarray) -> np.ndarray:
-        """A⁻¹ b (float64, the shape of ``b``: (n,) or (n, k))."""
+        """A⁻¹ b (float64, the shape of ``b``: (n,) or (n, k)); fewer than NARROW_COLUMNS columns
+        one by one."""
+        if np.ndim(b) == 2 and np.shape(b)[1] < NARROW_COLUMNS:
+            return np.column_stack([self.solve(b[:, j]) for j in range(np.shape(b)[1])]).reshape(np.shape(b))
         s, inv, below = self.starts, self._inv, self._below
         y = np.asarray(b, dtype=np.float64)[self.order].astype(self.dtype)
         for i in range(len(inv)):  # y_i = L_i⁻¹ (b_i − M_{i−1} y_{i−1})

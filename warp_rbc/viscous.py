@@ -356,12 +356,6 @@ def free_coordinates(model: Model) -> sp.csr_matrix:
                          shape=(3 * n, 3 * len(free) + 6)).tocsr()
 
 
-def _by_columns(f, a: np.ndarray) -> np.ndarray:
-    """``f`` of the columns of ``a`` (n, k): a single column as a vector (BLAS's matrix-vector
-    path, 1.5–2× faster than an (n, 1) matrix in the band solve)."""
-    return f(a[:, 0])[:, None] if a.shape[1] == 1 else f(a)
-
-
 class _SuperLU:
     """SuperLU of the sparse matrix ``a`` (minimum-degree ordering of AᵀA + A, symmetric mode) in
     ``dtype``; :meth:`solve` takes and gives float64."""
@@ -558,18 +552,18 @@ class ViscousSolver(Solver):
         a = np.linalg.norm(r, axis=0) > tol  # the columns still to solve, each a CG of its own
         self.galerkin_columns += int(np.count_nonzero(~a))
         if a.any():
-            y[:, a] = _by_columns(prec, b[:, a])
-            r[:, a] = b[:, a] - _by_columns(op, y[:, a])
+            y[:, a] = prec(b[:, a])
+            r[:, a] = b[:, a] - op(y[:, a])
             a = np.linalg.norm(r, axis=0) > tol
         p, rz = np.zeros_like(b), np.zeros(b.shape[1])
         it = 0
         while a.any() and it < CG_MAX_ITERATIONS:
-            z = _by_columns(prec, r[:, a])
+            z = prec(r[:, a])
             rz_new = np.sum(r[:, a] * z, axis=0)
             beta = np.where(rz[a] > 0, rz_new / np.where(rz[a] > 0, rz[a], 1.0), 0.0)  # 0: the first
             p[:, a] = z + beta * p[:, a]
             rz[a] = rz_new
-            q = _by_columns(op, p[:, a])
+            q = op(p[:, a])
             pq = np.sum(p[:, a] * q, axis=0)
             alpha = np.where(pq > 0, rz_new / np.where(pq > 0, pq, 1.0), 0.0)
             y[:, a] += alpha * p[:, a]
