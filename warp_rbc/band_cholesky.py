@@ -82,7 +82,10 @@ class BandCholesky:
             if i + 1 < nb:
                 m = ap[s[i + 1]:s[i + 2], s[i]:s[i + 1]].toarray() @ inv.T
                 self._below.append(_panels(m.astype(dtype)))
-                schur = ap[s[i + 1]:s[i + 2], s[i + 1]:s[i + 2]].toarray() - m @ m.T
+                # the Schur complement's lower triangle (all the next Cholesky reads), by a
+                # symmetric rank-k update: half the products of m @ m.T
+                schur = sl.blas.dsyrk(-1.0, m, beta=1.0, c=ap[s[i + 1]:s[i + 2], s[i + 1]:s[i + 2]].toarray(order="F"),
+                                      lower=1, overwrite_c=1)
         self.dtype = np.dtype(dtype)
         self.shape = (n, n)
         #: entries held (the blocks), for the memory it takes
