@@ -80,12 +80,9 @@ class BandCholesky:
             inv = np.tril(inv)
             self._inv.append(_panels(inv.astype(dtype)))
             if i + 1 < nb:
-                m = ap[s[i + 1]:s[i + 2], s[i]:s[i + 1]].toarray() @ inv.T
+                m = np.asarray(ap[s[i + 1]:s[i + 2], s[i]:s[i + 1]] @ inv.T)  # the sparse block times L_i⁻ᵀ
                 self._below.append(_panels(m.astype(dtype)))
-                # the Schur complement's lower triangle (all the next Cholesky reads), by a
-                # symmetric rank-k update: half the products of m @ m.T
-                schur = sl.blas.dsyrk(-1.0, m, beta=1.0, c=ap[s[i + 1]:s[i + 2], s[i + 1]:s[i + 2]].toarray(order="F"),
-                                      lower=1, overwrite_c=1)
+                schur = ap[s[i + 1]:s[i + 2], s[i + 1]:s[i + 2]].toarray() - m @ m.T
         self.dtype = np.dtype(dtype)
         self.shape = (n, n)
         #: entries held (the blocks), for the memory it takes
