@@ -87,7 +87,7 @@ REGULARIZATION = 1e-10
 #: (dt/τ)³/12 of its amplitude a step (5 × 10⁻⁶ at τ/25, 7 × 10⁻⁴ at τ/5); on
 #: ``scenes/relaxation.toml`` a residual of 10⁻⁴ moves the recorded major axis by at most
 #: 2 × 10⁻⁶ µm and τ by < 10⁻⁴ ms from a 10⁻⁸ solve's (the step's own error against τ/25 throughout:
-#: 7 × 10⁻⁴ µm), in 68 iterations and 3 factorisations against 151 and 5 at 10⁻⁶
+#: 7 × 10⁻⁴ µm), in 70 iterations and 3 factorisations against 151 and 5 at 10⁻⁶
 CG_TOLERANCE = 1e-4
 #: a solve that needs more iterations than this factorises the current shape's operator
 REFACTOR_ITERATIONS = 4
