@@ -110,14 +110,12 @@ def main(argv=None):
                          "is timed, as in a process that runs many scenes (a sweep, a fit)")
     args = ap.parse_args(argv)
     overrides = dict(item.split("=", 1) for item in args.set)
-    warm = load_scene(args.scene, {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100,
-                                   "output.usd": False, "output.plots": False, "solver.max_steps": 30})
-    Simulation(warm).run(quiet=True)
-    if args.warm:
+    small = {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100, "solver.max_steps": 30}
+    Simulation(load_scene(args.scene, {**small, "output.usd": False, "output.plots": False})).run(quiet=True)
+    if args.warm or args.host:  # --host: not in its first variant either
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory() as out:
-            Simulation(load_scene(args.scene, {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100,
-                                               "solver.max_steps": 30})).run(out_dir=out, quiet=True)
+            Simulation(load_scene(args.scene, small)).run(out_dir=out, quiet=True)
         print(f"warm-up with outputs (their libraries' first use included): {time.perf_counter() - t0:.2f} s")
     if args.viscosities:
         print("eta_m (pN s/um) | eta_m/mu (ms) | tau mode_amplitude (ms) | tau shape parameter (ms) | local decay (ms)")
@@ -137,10 +135,6 @@ def main(argv=None):
                     ("block Cholesky float32, tau/25 throughout", dict(recovery_steps=0)),
                     ("as shipped (recovery tau/%d)" % viscous.STEPS_PER_RETARDATION_RECOVERY, {})]
     elif args.host:
-        # the outputs' first use (matplotlib, USD, fonts) in a warm-up too, not in the first variant
-        with tempfile.TemporaryDirectory() as out:
-            Simulation(load_scene(args.scene, {**overrides, "cell.mesh_level": 2, "trap.rays_per_beam": 100,
-                                               "solver.max_steps": 30})).run(out_dir=out, quiet=True)
         variants = [("as shipped", {}), ("band blocks whole", dict(panels=1))] * 2
     else:
         over = {k: v for k, v in (("recycled_steps", args.recycled_steps), ("recovery_steps", args.recovery_steps))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from warp_rbc import render
-from warp_rbc.geometry import icosphere
+from warp_rbc.geometry import face_normals_areas, icosphere
 
 
 def _centre_colour(path, view):
@@ -27,13 +27,12 @@ def test_each_view_shows_what_the_whole_mesh_shows(tmp_path, view, monkeypatch):
     e, a = np.radians(elev), np.radians(azim)
     eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
     s = icosphere(3.0, 3)
-    tri = s.vertices_um[s.faces]
-    kept = render._facing(tri, elev, azim)
+    kept = render._facing(face_normals_areas(s.vertices_um, s.faces)[0], elev, azim)
     assert 0.45 < kept.mean() < 0.55  # half of a sphere's faces
     # the two hemispheres about the view axis at the two ends of the colour range
     traction = np.where(s.vertices_um @ eye > 0, 1.0, -1.0)
     culled = _centre_colour(render.render_cell(tmp_path / "culled.png", s.vertices_um, s.faces, traction, (-1, 1)), view)
-    monkeypatch.setattr(render, "_facing", lambda tri, elev, azim: np.ones(len(tri), dtype=bool))
+    monkeypatch.setattr(render, "_facing", lambda normals, elev, azim: np.ones(len(normals), dtype=bool))
     whole = _centre_colour(render.render_cell(tmp_path / "whole.png", s.vertices_um, s.faces, traction, (-1, 1)), view)
     # the far hemisphere seen from inside would have the other end's colour (viridis purple
     # against yellow: 0.58–0.78 apart in a channel); the seams between faces differ by up to

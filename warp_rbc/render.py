@@ -13,6 +13,7 @@ import numpy as np
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from .figures import matplotlib, plt  # the package's one backend choice (Agg)
+from .geometry import face_normals_areas
 from .io import atomic_write
 from .usd_export import COLORMAP
 
@@ -23,21 +24,20 @@ DPI = 100
 VIEWS = (("oblique", 20, -60), ("side (x–z)", 0, -90), ("top (x–y)", 90, -90))
 
 
-def _shade(tri: np.ndarray, rgb: np.ndarray) -> np.ndarray:
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+def _shade(normals: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+    """``rgb`` (F, 3) lit by the fixed light on faces of unit outward ``normals`` (F, 3)."""
     light = np.asarray(LIGHT_DIRECTION, dtype=float)
     light /= np.linalg.norm(light)
-    lam = AMBIENT + (1.0 - AMBIENT) * np.clip(n @ light, 0.0, 1.0)
+    lam = AMBIENT + (1.0 - AMBIENT) * np.clip(normals @ light, 0.0, 1.0)
     return np.clip(rgb * lam[:, None], 0.0, 1.0)
 
 
-def _facing(tri: np.ndarray, elev: float, azim: float) -> np.ndarray:
-    """The faces (outward winding) whose normal has a component towards the eye of the view
+def _facing(normals: np.ndarray, elev: float, azim: float) -> np.ndarray:
+    """The faces whose outward ``normals`` (F, 3) have a component towards the eye of the view
     (``elev``, ``azim``, degrees: matplotlib's eye direction)."""
     e, a = np.radians(elev), np.radians(azim)
     eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-    return np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) @ eye > 0
+    return normals @ eye > 0
 
 
 def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_range_Pa=None, title: str = "",
@@ -57,14 +57,15 @@ def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_rang
         rgb = cmap(norm(t_face))[:, :3]
     else:
         rgb = np.tile([0.78, 0.25, 0.25], (len(f), 1))
-    colors = _shade(tri, rgb)
+    normals, _ = face_normals_areas(v, f)
+    colors = _shade(normals, rgb)
     center = v.mean(axis=0)
     half = 0.55 * float(np.ptp(v, axis=0).max())
     fig = plt.figure(figsize=(10.0, 3.6))
     fig.subplots_adjust(left=0.0, right=0.86, bottom=0.04, top=0.8, wspace=0.05)
     for k, (name, elev, azim) in enumerate(VIEWS):
         ax = fig.add_subplot(1, 3, k + 1, projection="3d")
-        front = _facing(tri, elev, azim)  # a closed surface hides the faces turned away from the eye
+        front = _facing(normals, elev, azim)  # a closed surface hides the faces turned away from the eye
         ax.add_collection3d(Poly3DCollection(tri[front], facecolors=colors[front], edgecolor="none"))
         for b in beams:
             if getattr(b, "power_mW", 1.0) <= 0:
@@ -121,6 +122,7 @@ def render_animation(path, frames, faces, traction_range_Pa=None, time_codes_per
     fig = plt.figure(figsize=(4.2, 4.2))
     ax = fig.add_subplot(projection="3d")
     writer = PillowWriter(fps=ANIMATION_FPS)
+    _, elev, azim = VIEWS[0]  # the oblique view
 
     def write(tmp: Path) -> None:
         with writer.saving(fig, str(tmp), dpi=80):
@@ -129,12 +131,14 @@ def render_animation(path, frames, faces, traction_range_Pa=None, time_codes_per
                 tri = np.asarray(p, dtype=float)[f]
                 rgb = (cmap(norm(np.asarray(t, dtype=float)[f].mean(axis=1)))[:, :3] if t is not None
                        else np.tile([0.78, 0.25, 0.25], (len(f), 1)))
-                front = _facing(tri, 20, -60)
-                ax.add_collection3d(Poly3DCollection(tri[front], facecolors=_shade(tri, rgb)[front], edgecolor="none"))
+                normals, _ = face_normals_areas(p, f)
+                front = _facing(normals, elev, azim)
+                ax.add_collection3d(Poly3DCollection(tri[front], facecolors=_shade(normals, rgb)[front],
+                                                     edgecolor="none"))
                 ax.set(xlim=(center[0] - half, center[0] + half), ylim=(center[1] - half, center[1] + half),
                        zlim=(center[2] - half, center[2] + half))
                 ax.set_box_aspect((1, 1, 1))
-                ax.view_init(elev=20, azim=-60)
+                ax.view_init(elev=elev, azim=azim)
                 ax.set_axis_off()
                 ax.set_title(f"t = {code / time_codes_per_second:.3g} s (playback)", fontsize=9)
                 writer.grab_frame()
