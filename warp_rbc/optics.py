@@ -227,11 +227,11 @@ class OpticalTracer:
         self._face_force.zero_()
         volume_center = volume_centroid_um(v, self.faces)
         shell = v if self._shell is self._points else self._shell.numpy().astype(np.float64)
-        self.convex = self._is_convex(shell)
+        convex = self._is_convex(shell)
         n = len(self._rays)
         self.pocket_faces = 0
-        pockets = not self.convex and n >= POCKET_RAYS_PER_VERTEX * len(shell) and self._find_pockets(shell)
-        self.walk = "convex" if self.convex else "pockets" if pockets else "bvh"
+        pockets = not convex and n >= POCKET_RAYS_PER_VERTEX * len(shell) and self._find_pockets(shell)
+        self.walk = "convex" if convex else "pockets" if pockets else "bvh"
         walk = {"bvh": kern.WALK_BVH, "convex": kern.WALK_CONVEX, "pockets": kern.WALK_POCKETS}[self.walk]
         center = wp.vec3(*volume_center.astype(np.float32))
         r_um = np.linalg.norm(shell - volume_center, axis=1)
