@@ -31,7 +31,6 @@ def test_step_and_linear_schedules():
     assert at[5] == pytest.approx((6.34, 0.0))                      # holds after the last point
     assert tl.values_at(99.0)[2] == (0.0, 0.0, 0.0)
     assert tl.next_knot_s(0.5) == 1.5 and tl.next_knot_s(2.0) is None
-    assert tl.ramping(1.0) and not tl.ramping(1.75)
     assert tl.light_off_s() == 2.0
     beams = tl.beams_at(1.0)
     assert [b.focus_um[0] for b in beams] == pytest.approx([-2.22, 2.22])

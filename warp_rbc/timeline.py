@@ -43,11 +43,6 @@ class Knots:
         later = self.times_s[self.times_s > t_s + 1e-12]
         return float(later[0]) if len(later) else None
 
-    def ramping(self, t_s: float) -> bool:
-        """True inside a linear ramp (values change continuously)."""
-        k = int(np.searchsorted(self.times_s, t_s, side="right"))
-        return k < len(self.times_s) and bool(self.linear[k])
-
 
 @dataclass(frozen=True)
 class BeamTimeline(Knots):
