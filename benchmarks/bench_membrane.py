@@ -8,7 +8,8 @@ the optical load + FIRE, launches and host work included): steps × vertices / t
 call by call; then steps and wall time to equilibrium of the fire / damped / overdamped
 integrators on scenes/validate_cos2.toml.
 Run: ``.venv/bin/python benchmarks/bench_membrane.py`` (writes benchmarks/results_membrane.txt);
-``--in-run`` runs the in-run figure alone.
+``--in-run`` runs the in-run figure alone; ``--calls`` times each call of the run's step graph
+replayed alone (µs), on the run's last state: where the step's time goes.
 """
 
 from __future__ import annotations
@@ -197,6 +198,35 @@ def in_run_lines(repeats: int = 2) -> list[str]:
     return lines
 
 
+def call_lines(replays: int = 1000) -> list[str]:
+    """Each call of the step graph of scenes/dual_trap_dynamic.toml (kernel launches and array
+    clears, in order), replayed ``replays`` times alone on the run's last state (µs a call), beside
+    the whole graph's replay."""
+    sc = wr.load_scene(HERE.parent / "scenes" / "dual_trap_dynamic.toml",
+                       overrides={"output.usd": False, "output.plots": False})
+    sim = Simulation(sc)
+    sim.run(quiet=True)
+    (graph,) = [g for _, g in sim.stepper._graphs.values()]
+
+    def us(call) -> float:
+        call()
+        t0 = time.perf_counter()
+        for _ in range(replays):
+            call()
+        return (time.perf_counter() - t0) / replays * 1e6
+
+    lines = ["", f"Where the step's time goes (scenes/dual_trap_dynamic.toml, level 4, {sim.model.n_edges} edges, "
+             f"{sim.model.n_faces} faces; each call replayed alone, µs):"]
+    total = 0.0
+    for call in graph.calls:
+        t = us(call)
+        total += t
+        name = getattr(call, "name", None) or f"clear ({len(call.__self__)})"
+        lines.append(f"{name:>40} {t:>8.1f}")
+    lines += [f"{'sum of the calls':>40} {total:>8.1f}", f"{'the graph replayed':>40} {us(graph):>8.1f}"]
+    return lines
+
+
 def bench_equilibrium():
     scene = wr.load_scene(HERE.parent / "scenes" / "validate_cos2.toml")
     rows = []
@@ -216,6 +246,9 @@ def main():
     warnings.simplefilter("ignore")
     if "--in-run" in sys.argv[1:]:
         print("\n".join(in_run_lines()))
+        return 0
+    if "--calls" in sys.argv[1:]:
+        print("\n".join(call_lines()))
         return 0
     lines = [f"warp_rbc {wr.__version__}, Python {platform.python_version()}, {platform.machine()}, CPU device "
              "(Warp kernels on one thread), float64",
