@@ -22,6 +22,8 @@ LIGHT_DIRECTION = (0.4, -0.6, 0.7)
 AMBIENT = 0.35
 DPI = 100
 VIEWS = (("oblique", 20, -60), ("side (x–z)", 0, -90), ("top (x–y)", 90, -90))
+#: where the three views lie in cell.png (figure fractions: matplotlib's subplots_adjust)
+VIEW_BOX = {"left": 0.0, "right": 0.86, "bottom": 0.1, "top": 0.8}
 
 
 def _shade(normals: np.ndarray, rgb: np.ndarray) -> np.ndarray:
@@ -32,12 +34,15 @@ def _shade(normals: np.ndarray, rgb: np.ndarray) -> np.ndarray:
     return np.clip(rgb * lam[:, None], 0.0, 1.0)
 
 
-def _facing(normals: np.ndarray, elev: float, azim: float) -> np.ndarray:
-    """The faces whose outward ``normals`` (F, 3) have a component towards the eye of the view
-    (``elev``, ``azim``, degrees: matplotlib's eye direction)."""
+def _eye(elev: float, azim: float) -> np.ndarray:
+    """The unit vector towards the eye of the view (``elev``, ``azim``, degrees: matplotlib's)."""
     e, a = np.radians(elev), np.radians(azim)
-    eye = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-    return normals @ eye > 0
+    return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+
+
+def _facing(normals: np.ndarray, elev: float, azim: float) -> np.ndarray:
+    """The faces whose outward ``normals`` (F, 3) have a component towards the eye of the view."""
+    return normals @ _eye(elev, azim) > 0
 
 
 def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_range_Pa=None, title: str = "",
@@ -62,7 +67,7 @@ def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_rang
     center = v.mean(axis=0)
     half = 0.55 * float(np.ptp(v, axis=0).max())
     fig = plt.figure(figsize=(10.0, 3.6))
-    fig.subplots_adjust(left=0.0, right=0.86, bottom=0.04, top=0.8, wspace=0.05)
+    fig.subplots_adjust(**VIEW_BOX, wspace=0.05)
     for k, (name, elev, azim) in enumerate(VIEWS):
         ax = fig.add_subplot(1, 3, k + 1, projection="3d")
         front = _facing(normals, elev, azim)  # a closed surface hides the faces turned away from the eye
@@ -80,8 +85,12 @@ def render_cell(path, vertices_um, faces, vertex_traction_Pa=None, traction_rang
         ax.view_init(elev=elev, azim=azim)
         ax.set_title(name, fontsize=9)
         ax.tick_params(labelsize=7)
-        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-            axis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
+        for axis, towards_eye in zip((ax.xaxis, ax.yaxis, ax.zaxis), np.abs(_eye(elev, azim)) > 0.99):
+            if towards_eye:  # an axis along the line of sight: its ticks and label would pile up
+                axis.set_ticks([])
+                axis.set_label_text("")
+            else:
+                axis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
     if norm is not None:
         sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
         fig.colorbar(sm, cax=fig.add_axes((0.89, 0.15, 0.015, 0.6)), label="outward traction (Pa)")
