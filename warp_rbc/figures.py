@@ -91,12 +91,17 @@ HISTORY_FIGURE_LAYOUT = dict(left=0.13, right=0.975, bottom=0.116, top=0.97, hsp
 
 
 def history_figure(path, hist: dict) -> Path:
-    """history.png: the major axis (µm) and the force residual against the step."""
+    """history.png: the major axis (µm) and the force residual against the simulated time (s)
+    where the run is in physical time (its steps may differ in length: the viscous step's
+    recovery stride), else against the step."""
+    time_s = np.asarray(hist.get("time_s", []), dtype=float)
+    timed = len(time_s) == len(hist["step"]) and len(time_s) > 0 and bool(np.all(np.isfinite(time_s)))
+    x = time_s if timed else hist["step"]
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
-    ax1.plot(hist["step"], hist["major_axis_um"], "o-", ms=3)
+    ax1.plot(x, hist["major_axis_um"], "o-", ms=3)
     ax1.set_ylabel("major axis (x–y, µm)")
-    ax2.semilogy(hist["step"], np.maximum(hist["residual"], 1e-300), "o-", ms=3)
+    ax2.semilogy(x, np.maximum(hist["residual"], 1e-300), "o-", ms=3)
     ax2.set_ylabel("residual")
-    ax2.set_xlabel("step")
+    ax2.set_xlabel("time (s)" if timed else "step")
     fig.subplots_adjust(**HISTORY_FIGURE_LAYOUT)
     return save(fig, path, tight=False)  # drawn once, at its fixed layout
