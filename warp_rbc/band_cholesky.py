@@ -92,7 +92,7 @@ class BandCholesky:
         """A⁻¹ b (float64, the shape of ``b``: (n,) or (n, k)); fewer than NARROW_COLUMNS columns
         one by one."""
         if np.ndim(b) == 2 and np.shape(b)[1] < NARROW_COLUMNS:
-            return np.column_stack([self.solve(b[:, j]) for j in range(np.shape(b)[1])]).reshape(np.shape(b))
+            return np.column_stack([self.solve(b[:, j]) for j in range(np.shape(b)[1])])
         s, inv, below = self.starts, self._inv, self._below
         y = np.asarray(b, dtype=np.float64)[self.order].astype(self.dtype)
         for i in range(len(inv)):  # y_i = L_i⁻¹ (b_i − M_{i−1} y_{i−1})

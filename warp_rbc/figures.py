@@ -94,8 +94,8 @@ def history_figure(path, hist: dict) -> Path:
     """history.png: the major axis (µm) and the force residual against the simulated time (s)
     where the run is in physical time (its steps may differ in length: the viscous step's
     recovery stride), else against the step."""
-    time_s = np.asarray(hist.get("time_s", []), dtype=float)
-    timed = len(time_s) == len(hist["step"]) and len(time_s) > 0 and bool(np.all(np.isfinite(time_s)))
+    time_s = np.asarray(hist["time_s"], dtype=float)  # NaN in every row of a run in steps alone
+    timed = time_s.size > 0 and bool(np.all(np.isfinite(time_s)))
     x = time_s if timed else hist["step"]
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
     ax1.plot(x, hist["major_axis_um"], "o-", ms=3)
